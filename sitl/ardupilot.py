@@ -8,11 +8,15 @@ Modes (ArduCopter numbers in ``custom_mode``; no RC is ever connected, sticks ar
 ================  ==============================================================================
 STABILIZE (0)     level attitude, yaw held, hover collective (centred throttle stick); idles
                   while landed. The mode a ground start boots in (``INITIAL_MODE``).
-ALT_HOLD (2)      level attitude, yaw held, climb rate 0 (:mod:`sitl.climb_rate`); no position
+ALT_HOLD (2)      level attitude, yaw held, climb rate from the throttle stick (:mod:`sitl.rc`:
+                  ArduPilot SITL's receiver with the throttle at its minimum by default, so it
+                  sinks at ``PILOT_SPEED_UP``, as measured on real ArduCopter SITL); no position
                   hold, so it drifts with any velocity it had.
-LOITER (5),       level-ish attitude from the loose position hold (:mod:`sitl.hold_control`) at
-BRAKE (17)        the entry point, climb rate 0. A hover start boots in LOITER, armed.
+LOITER (5)        level-ish attitude from the loose position hold (:mod:`sitl.hold_control`) at
+                  the entry point, climb rate from the stick as ALT_HOLD.
+BRAKE (17)        the position hold at the entry point, climb rate 0: no stick is read.
 GUIDED (4)        entry: stop and hold position (ArduCopter starts its velocity controller at 0);
+                  a hover start boots here, armed;
                   a valid SET_ATTITUDE_TARGET switches to the angle controller (as GUIDED_NOGPS);
                   an ill-formed one stops it again (hold position where it is).
 GUIDED_NOGPS (20) the angle controller from the moment it is entered: level, climb rate 0 until
@@ -30,7 +34,7 @@ controller's attitude target (``input_rate_bf_roll_pitch_yaw``, "stabilised acro
 loop holds the integrated attitude. Collective: the message's thrust through ArduPilot's angle
 boost (``GUID_OPTIONS`` bit 3), or the climb-rate loop. No set-point for ``GUID_TIMEOUT``: level
 (yaw of the current target), rates 0, climb rate 0, thrust semantic dropped for climb rate, as
-ArduCopter; the SITL also sends a STATUSTEXT then (ArduCopter itself says nothing).
+ArduCopter, which sends no STATUSTEXT then.
 
 ArduCopter quirks kept on purpose: the guided angle state persists across mode changes
 (entering GUIDED_NOGPS after a thrust-semantic session flies the last thrust until a new
@@ -57,6 +61,7 @@ from sitl.ardupilot_rules import AngleTarget, Rejection, interpret_attitude_targ
 from sitl.autopilot import IDLE_THROTTLE, AttitudeTargetReport, AutopilotEvent
 from sitl.climb_rate import ClimbRateController, angle_boost
 from sitl.hold_control import HoldController, HoldTarget
+from sitl.rc import RcInput, stick_climb_rate
 
 Mode = ArduCopterMode
 FLOWN_MODES = frozenset({Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER, Mode.LAND,
@@ -129,18 +134,19 @@ class ArduCopterAutopilot:
 
     # ----------------------------------------------------------------- boot and status
     def boot(self, now: float, state) -> None:
-        """Power on at ``now`` [s]: ``start = "hover"`` armed in LOITER, ``"ground"`` disarmed in
+        """Power on at ``now`` [s]: ``start = "hover"`` armed in GUIDED holding position (as after
+        a GUIDED take-off, the usual start of a companion flight), ``"ground"`` disarmed in
         STABILIZE."""
         hover = self.config.start == "hover"
-        self._reset(now, state, Mode.LOITER if hover else Mode.STABILIZE)
+        self._reset(now, state, Mode.GUIDED if hover else Mode.STABILIZE)
         self.armed = hover
         self._banner(now)
 
     def reboot(self, now: float, state) -> None:
-        """Reboot (``time_boot_ms`` from 0 at ``now``): armed in LOITER if airborne (a SITL
+        """Reboot (``time_boot_ms`` from 0 at ``now``): armed in BRAKE if airborne (a SITL
         kindness: a real vehicle would fall), else disarmed in STABILIZE."""
         airborne = not state.landed
-        self._reset(now, state, Mode.LOITER if airborne else Mode.STABILIZE)
+        self._reset(now, state, Mode.BRAKE if airborne else Mode.STABILIZE)
         self.armed = self.armed and airborne
         self._banner(now)
 
@@ -152,6 +158,15 @@ class ArduCopterAutopilot:
     def mode_name(self) -> str:
         """ArduCopter's name of the current mode (``GUIDED_NOGPS``, ``LOITER``...)."""
         return Mode(self.custom_mode).name
+
+    #: ArduPilot sends STATUSTEXT on every link.
+    statustext_to_gcs_only = False
+
+    @property
+    def flight_sw_version(self) -> int:
+        """``AUTOPILOT_VERSION.flight_sw_version`` (ArduCopter 4.5.7, official)."""
+        return ((FIRMWARE_VERSION[0] << 24) | (FIRMWARE_VERSION[1] << 16)
+                | (FIRMWARE_VERSION[2] << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL)
 
     @property
     def system_status(self) -> int:
@@ -281,7 +296,7 @@ class ArduCopterAutopilot:
                 return self._idle(attitude)
             throttle = angle_boost(self.airframe.hover_throttle, attitude[0], attitude[1])
             return self._fly_level(throttle, gyro, attitude)
-        climb = self._land_climb_rate(state) if mode == Mode.LAND else 0.0
+        climb = self._land_climb_rate(state) if mode == Mode.LAND else self._pilot_climb_rate(mode)
         if self._landed and climb <= 0.0:
             return self._idle(attitude)
         throttle = self._vertical(climb, state, attitude)
@@ -315,14 +330,27 @@ class ArduCopterAutopilot:
         a = self.angle
         if now - a.update_time <= max(self.params["GUID_TIMEOUT"], 0.1):
             return
-        if not a.timed_out:
-            a.timed_out = True
-            self._event(now, mavlink.MAV_SEVERITY_NOTICE, "SITL: guided timeout, level, climb 0")
+        a.timed_out = True              # ArduCopter says nothing (ModeGuided::angle_control_run)
         a.quaternion = _level(self.attitude_target)
         a.rates, a.climb_rate = ZERO3, 0.0
         if a.use_thrust:
             self._reset_vertical(state)
             a.use_thrust = False
+
+    def _pilot_climb_rate(self, mode: Mode) -> float:
+        """ALT_HOLD and LOITER: the throttle stick's climb-rate demand [m/s] (:mod:`sitl.rc`);
+        BRAKE ignores the sticks."""
+        rc = RcInput.from_params(self.params)
+        if mode not in (Mode.ALT_HOLD, Mode.LOITER) or not rc.present:
+            return 0.0
+        speed_up = self.params["PILOT_SPEED_UP"] / 100.0
+        speed_down = (self.params["PILOT_SPEED_DN"] or self.params["PILOT_SPEED_UP"]) / 100.0
+        return stick_climb_rate(rc.throttle, speed_up, speed_down)
+
+    @property
+    def rc(self) -> RcInput:
+        """The RC receiver model (``SITL_RC_*`` parameters)."""
+        return RcInput.from_params(self.params)
 
     def _land_climb_rate(self, state) -> float:
         """``land_run_vertical_control``: sqrt approach to LAND_ALT_LOW, then LAND_SPEED [m/s]."""

@@ -28,6 +28,10 @@ PSC_VELZ_P         REAL32  5.0       live: climb-rate P of :mod:`sitl.climb_rate
 ATC_ANG_*_P        REAL32  4.5       live: angle P (RLL, PIT, YAW)
 ATC_RAT_RLL/PIT_*  REAL32  P 0.135, I 0.135, D 0.0036   live: rate PID
 ATC_RAT_YAW_*      REAL32  P 0.18, I 0.018, D 0         live: yaw rate PID
+PILOT_SPEED_UP     INT16   250 cm/s  live: ALT_HOLD/LOITER stick climb rate at full throttle
+PILOT_SPEED_DN     INT16   0 cm/s    live: stick descent rate at zero throttle (0: PILOT_SPEED_UP)
+SITL_RC_PRESENT    INT8    1         live: the SITL's RC receiver model (:mod:`sitl.rc`)
+SITL_RC_THROTTLE   REAL32  0.0       live: its throttle stick, 0..1 (0.5 centred)
 MOT_THST_HOVER     REAL32  airframe  informative: hover throttle
 FRAME_CLASS        INT8    1         informative: quad
 FRAME_TYPE         INT8    1         informative: X
@@ -83,6 +87,7 @@ def arducopter_param_specs(hover_throttle: float, guided_options: int, guided_ti
     """
     from ni_mav.control.ardupilot_cascade import (ARDUPILOT_ANGLE_P, ARDUPILOT_RATE_D,
                                                   ARDUPILOT_RATE_I, ARDUPILOT_RATE_P)
+    from sitl.rc import RC_PARAM_DEFAULTS
 
     defaults = {"angle_p": ARDUPILOT_ANGLE_P, "rate_p": ARDUPILOT_RATE_P,
                 "rate_i": ARDUPILOT_RATE_I, "rate_d": ARDUPILOT_RATE_D}
@@ -99,6 +104,10 @@ def arducopter_param_specs(hover_throttle: float, guided_options: int, guided_ti
         ParamSpec("PSC_POSZ_P", REAL32, 1.0),
         ParamSpec("PSC_VELZ_P", REAL32, 5.0),
         *gains,
+        ParamSpec("PILOT_SPEED_UP", INT16, 250),
+        ParamSpec("PILOT_SPEED_DN", INT16, 0),
+        ParamSpec("SITL_RC_PRESENT", INT8, RC_PARAM_DEFAULTS["ardupilot"]["SITL_RC_PRESENT"]),
+        ParamSpec("SITL_RC_THROTTLE", REAL32, RC_PARAM_DEFAULTS["ardupilot"]["SITL_RC_THROTTLE"]),
         ParamSpec("MOT_THST_HOVER", REAL32, float(hover_throttle)),
         ParamSpec("FRAME_CLASS", INT8, 1),
         ParamSpec("FRAME_TYPE", INT8, 1),

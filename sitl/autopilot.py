@@ -5,25 +5,36 @@ with explicit simulated time ``now`` [s]: ``handle_*`` for each incoming command
 :meth:`Autopilot.step` once per physics step for the four motor commands, and
 :meth:`Autopilot.pop_events` for the STATUSTEXT messages to send.
 
-What each mode does (no RC is ever connected):
+What each navigation state does (RC: :mod:`sitl.rc`, absent by default as in PX4's own SITL):
 
 =================  =============================================================================
-``AUTO.LOITER``    "HOLD": level attitude and altitude/position hold (:mod:`sitl.hold_control`)
-(and ALTCTL,       through the PX4 attitude cascade. On the ground (landed, target below
-POSCTL)            0.3 m) the motors idle.
+``AUTO.LOITER``,   "HOLD": level attitude and altitude/position hold (:mod:`sitl.hold_control`)
+``AUTO.RTL``       through the PX4 attitude cascade (RTL holds where it is: no return flight is
+                   modelled). On the ground (landed, target below 0.3 m) the motors idle.
+``AUTO.LAND``      position hold, the target descending at ``MPC_LAND_SPEED``; disarms 2 s after
+                   touch-down (``COM_DISARM_LAND``).
+``POSCTL``,        the hold, with the target height moving at the throttle stick's climb rate
+``ALTCTL``         (:func:`sitl.rc.stick_climb_rate`, ``MPC_Z_VEL_MAX_UP/DN``); without RC the
+                   stick reads low and the vehicle descends (seen on v1.15.4 after an offboard
+                   loss: 10 m in about 11 s).
 ``STABILIZED``,    level attitude (yaw held) with the hover collective, as PX4 with centred
 ``MANUAL``         sticks.
-``OFFBOARD``       the companion's latest set-point: ``SET_ACTUATOR_CONTROL_TARGET`` goes straight
-                   to the mixer (``Airframe.allocate_normalised``; no autopilot attitude or rate
-                   loop runs, as in PX4 v1.13 actuator offboard); ``SET_ATTITUDE_TARGET`` with an
-                   attitude goes through the attitude cascade, with body rates only through the
-                   rate loop.
+``OFFBOARD``       the companion's latest set-point: ``SET_ACTUATOR_CONTROL_TARGET`` (v1.13 only)
+                   goes straight to the mixer (``Airframe.allocate_normalised``; no autopilot
+                   attitude or rate loop runs, as in PX4 v1.13 actuator offboard);
+                   ``SET_ATTITUDE_TARGET`` with an attitude goes through the attitude cascade,
+                   with body rates only through the rate loop.
 =================  =============================================================================
 
-PX4 conventions kept: OFFBOARD is accepted only after set-points streamed at more than
-``offboard_min_rate_hz`` for ``offboard_warmup`` (:class:`sitl.offboard.OffboardStream`); losing
-the stream for ``offboard_loss_timeout`` (``COM_OF_LOSS_T``) fails over to HOLD with a warning
-event; disarming in the air is refused unless forced; disarmed means all motors at 0.
+PX4's OFFBOARD rules and failsafes (:mod:`sitl.offboard`, :mod:`sitl.px4_failsafe`): OFFBOARD is
+accepted as soon as a set-point younger than ``COM_OF_LOSS_T`` exists; it becomes the *main
+state*, and the *navigation state* (what ``HEARTBEAT.custom_mode`` reports) follows it unless a
+failsafe holds it elsewhere: no RC with ``COM_RCL_EXCEPT`` bit 2 clear (the vehicle stays where it
+was), or set-points silent for ``COM_OF_LOSS_T`` (the last set-point stays in force until then;
+then ``COM_OBL_ACT`` / ``COM_OBL_RC_ACT``). When the cause clears, PX4 returns to OFFBOARD by
+itself. The failsafe STATUSTEXTs are PX4's; from v1.14 on they go only to links on which a
+ground station (``MAV_TYPE_GCS``) heartbeat was heard (the server filters them). Disarming in the
+air is refused unless forced; disarmed means all motors at 0.
 
 Reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN or the ``reboot`` fault): ``time_boot_ms`` restarts
 from 0, the mode returns to HOLD, every set-point and the OFFBOARD stream history are cleared.
@@ -44,8 +55,12 @@ from ni_mav.control.angles import quaternion_to_euler
 from ni_mav.control.px4_cascade import Px4Cascade
 from ni_mav.modes import (PX4_HOLD, PX4_OFFBOARD, Px4MainMode, px4_custom_mode, px4_decode,
                           px4_mode_name)
+from sitl import px4_failsafe as fs
+from sitl.ardupilot_params import ParameterStore
 from sitl.hold_control import HoldController, HoldTarget
 from sitl.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
+from sitl.parameters import px4_param_specs
+from sitl.rc import RcInput, stick_climb_rate
 
 #: SET_ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK).
 IGNORE_ROLL_RATE = 1
@@ -59,9 +74,15 @@ IDLE_THROTTLE = 0.05
 #: HOLD on the ground (landed, target below this height [m]) idles instead of flying.
 GROUND_HOLD_HEIGHT = 0.3
 
-_HOLD_LIKE = {PX4_HOLD, px4_custom_mode(Px4MainMode.ALTCTL), px4_custom_mode(Px4MainMode.POSCTL)}
-_LEVEL_LIKE = {px4_custom_mode(Px4MainMode.MANUAL), px4_custom_mode(Px4MainMode.STABILIZED)}
-SUPPORTED_MODES = frozenset(_HOLD_LIKE | _LEVEL_LIKE | {PX4_OFFBOARD})
+#: Seconds on the ground in AUTO.LAND before PX4 disarms (``COM_DISARM_LAND``).
+DISARM_AFTER_LANDING = 2.0
+_HOLD_LIKE = {PX4_HOLD, fs.RTL}
+_STICK_HEIGHT = {fs.ALTCTL, fs.POSCTL}
+_LEVEL_LIKE = {fs.MANUAL, fs.STABILIZED}
+SUPPORTED_MODES = frozenset(_HOLD_LIKE | _STICK_HEIGHT | _LEVEL_LIKE | {PX4_OFFBOARD, fs.LAND})
+#: PX4 v1.13.3 and v1.15.4, FIRMWARE_VERSION_TYPE_OFFICIAL (major << 24 | minor << 16 | patch << 8).
+FLIGHT_SW_VERSIONS = {"1.13": (1 << 24) | (13 << 16) | (3 << 8) | 255,
+                      "1.15": (1 << 24) | (15 << 16) | (4 << 8) | 255}
 
 
 @dataclass(frozen=True)
@@ -120,12 +141,23 @@ class Autopilot:
     def __init__(self, airframe: Airframe, config, rate_hz: float) -> None:
         self.airframe = airframe
         self.config = config
+        self.version = getattr(config, "px4_version", "1.13")
+        self.period = 1.0 / float(rate_hz)
         self.cascade = make_px4_cascade(airframe, rate_hz)
         self.hold = HoldController(airframe)
         self.stream = OffboardStream(config.offboard_min_rate_hz, config.offboard_warmup,
                                      config.offboard_loss_timeout)
+        self.params = ParameterStore(px4_param_specs(self.version, airframe.hover_throttle,
+                                                     config.system_id),
+                                     on_change=self._on_param_change)
+        self.params.set("COM_OF_LOSS_T", config.offboard_loss_timeout)
         self.armed = False
-        self.custom_mode = PX4_HOLD
+        self.custom_mode = PX4_HOLD         # the navigation state (HEARTBEAT.custom_mode)
+        self.main_mode = PX4_HOLD           # the main state (what was asked for)
+        self.failsafe: str | None = None    # "rc" or "offboard" while one holds OFFBOARD off
+        self._loss_mode = PX4_HOLD
+        self._last_step: float | None = None
+        self._step_dt = self.period
         self.boot_time = 0.0
         self.setpoint: Setpoint | None = None
         self.hold_target = HoldTarget(np.zeros(3), 0.0)
@@ -135,6 +167,7 @@ class Autopilot:
         self.target = AttitudeTargetReport(np.full(3, np.nan), np.full(3, np.nan), 0.0)
         self._events: list[AutopilotEvent] = []
         self._landed = True
+        self._landed_since: float | None = None
         self._mixed: tuple = (None, np.zeros(4))
 
     # ----------------------------------------------------------------- boot and status
@@ -165,6 +198,21 @@ class Autopilot:
     def mode_name(self) -> str:
         """PX4 name of the current mode (``AUTO.LOITER``, ``OFFBOARD``...)."""
         return px4_mode_name(self.custom_mode)
+
+    @property
+    def flight_sw_version(self) -> int:
+        """``AUTOPILOT_VERSION.flight_sw_version`` of the emulated PX4 version."""
+        return FLIGHT_SW_VERSIONS[self.version]
+
+    @property
+    def statustext_to_gcs_only(self) -> bool:
+        """PX4 v1.14+ sends STATUSTEXT only on links where a ground station was heard."""
+        return self.version != "1.13"
+
+    @property
+    def rc(self) -> RcInput:
+        """The RC receiver model (``SITL_RC_*`` parameters)."""
+        return RcInput.from_params(self.params)
 
     @property
     def system_status(self) -> int:
@@ -209,7 +257,9 @@ class Autopilot:
     def handle_set_mode(self, now: float, custom_mode: int, state) -> int:
         """MAV_CMD_DO_SET_MODE with a PX4 ``custom_mode``; returns a ``MAV_RESULT``.
 
-        OFFBOARD is ``TEMPORARILY_REJECTED`` until the set-point stream is warm, as PX4 does.
+        OFFBOARD is ``TEMPORARILY_REJECTED`` without a set-point younger than ``COM_OF_LOSS_T``
+        (on v1.15 actuator set-points do not count). An accepted request sets the main state;
+        a failsafe may keep the navigation state where it was (see the module docstring).
         Modes the SITL does not fly are ``DENIED``.
         """
         custom_mode = _canonical_mode(custom_mode)
@@ -220,12 +270,20 @@ class Autopilot:
         if custom_mode == PX4_OFFBOARD and not self.stream.is_warm(now):
             self._event(now, mavlink.MAV_SEVERITY_CRITICAL, "Switching to Offboard not available")
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-        self._enter_mode(now, custom_mode, state)
+        self.main_mode = custom_mode
+        self.failsafe = None
+        self._update_navigation(now, state)
         return mavlink.MAV_RESULT_ACCEPTED
 
     # ----------------------------------------------------------------- set-points
     def handle_actuator_controls(self, now: float, controls) -> bool:
-        """``SET_ACTUATOR_CONTROL_TARGET`` group 0; False (and counted) if non-finite."""
+        """``SET_ACTUATOR_CONTROL_TARGET`` group 0; False (and counted) if non-finite.
+
+        PX4 v1.14+ has no handler for it: ignored (``ignored_setpoints``), not an offboard signal.
+        """
+        if self.version != "1.13":
+            self.ignored_setpoints += 1
+            return False
         controls = np.asarray(controls, dtype=float)[:4]
         if controls.shape != (4,) or not np.all(np.isfinite(controls)):
             return self._reject()
@@ -271,12 +329,16 @@ class Autopilot:
         attitude_estimate : array_like, shape (3,)
             (roll, pitch, yaw) from the attitude estimator model [rad].
         """
-        self._landed = bool(state.landed)
+        self._update_land_detector(now, bool(state.landed))
+        self._step_dt = min(max(now - self._last_step, 0.0), 0.1) if self._last_step is not None \
+            else self.period
+        self._last_step = now
         attitude = np.asarray(attitude_estimate, dtype=float)
-        if self.custom_mode == PX4_OFFBOARD and self.stream.is_lost(now):
-            self._enter_mode(now, PX4_HOLD, state, attitude)
-            self._event(now, mavlink.MAV_SEVERITY_WARNING,
-                        "Failsafe: offboard signal lost, switching to Hold")
+        self._update_navigation(now, state, attitude)
+        if self.custom_mode == fs.LAND and self._landed_for(now) >= DISARM_AFTER_LANDING \
+                and self.armed:
+            self.armed = False
+            self._event(now, mavlink.MAV_SEVERITY_INFO, "Landing detected")
         if not self.armed:
             self.cascade.reset()
             self.target = AttitudeTargetReport(np.full(3, np.nan), np.full(3, np.nan), 0.0)
@@ -289,7 +351,9 @@ class Autopilot:
     def _fly(self, state, gyro: np.ndarray, attitude: np.ndarray) -> np.ndarray:
         if self.custom_mode == PX4_OFFBOARD and self.setpoint is not None:
             return self._fly_offboard(self.setpoint, gyro, attitude)
-        if self.custom_mode in _HOLD_LIKE:
+        if self.custom_mode in _STICK_HEIGHT or self.custom_mode == fs.LAND:
+            self._move_hold_height(self._climb_demand(), self._step_dt)
+        if self.custom_mode in _HOLD_LIKE | _STICK_HEIGHT or self.custom_mode == fs.LAND:
             if state.landed and -self.hold_target.position[2] < GROUND_HOLD_HEIGHT:
                 return self._idle()
             reference, throttle = self.hold.update(self.hold_target, state.position,
@@ -298,6 +362,49 @@ class Autopilot:
             reference = np.array([0.0, 0.0, self.hold_target.yaw])
             throttle = self.airframe.hover_throttle
         return self._fly_attitude(reference, throttle, gyro, attitude)
+
+    def _climb_demand(self) -> float:
+        """Climb rate [m/s, up positive] of LAND, or of the throttle stick in POSCTL/ALTCTL."""
+        if self.custom_mode == fs.LAND:
+            return -abs(self.params["MPC_LAND_SPEED"])
+        return stick_climb_rate(self.rc.throttle, self.params["MPC_Z_VEL_MAX_UP"],
+                                self.params["MPC_Z_VEL_MAX_DN"])
+
+    def _move_hold_height(self, climb_rate: float, dt: float) -> None:
+        """Move the hold target's height at ``climb_rate`` for ``dt`` [s]; never more than 0.5 m
+        underground."""
+        position = np.array(self.hold_target.position, dtype=float)
+        position[2] = min(position[2] - climb_rate * dt, 0.5)
+        self.hold_target = HoldTarget(position, self.hold_target.yaw)
+
+    # ----------------------------------------------------------------- navigation state
+    def _update_navigation(self, now: float, state, attitude=None) -> None:
+        """The navigation state the main state and the failsafes give now (module docstring)."""
+        target = self.main_mode
+        if self.main_mode == PX4_OFFBOARD:
+            target = self._offboard_navigation(now)
+        if target != self.custom_mode:
+            self._enter_mode(now, target, state, attitude)
+
+    def _offboard_navigation(self, now: float) -> int:
+        rc_present = self.rc.present
+        if fs.rc_failsafe_blocks_offboard(self.params, rc_present):
+            if self.failsafe != "rc":
+                self.failsafe = "rc"
+                self._event(now, mavlink.MAV_SEVERITY_CRITICAL, fs.TEXT_NO_STICKS)
+            return self.custom_mode if self.custom_mode != PX4_OFFBOARD else PX4_HOLD
+        if self.stream.is_lost(now):
+            if self.failsafe != "offboard":
+                self.failsafe = "offboard"
+                text = fs.TEXT_LOSS if rc_present else fs.TEXT_LOSS_NO_RC
+                self._event(now, mavlink.MAV_SEVERITY_CRITICAL, text)
+                self._event(now, mavlink.MAV_SEVERITY_CRITICAL, fs.TEXT_ACTIVATED)
+                self._loss_mode = fs.offboard_loss_mode(self.version, self.params, rc_present)
+            return self._loss_mode
+        if self.failsafe is not None:
+            self.failsafe = None
+            self._event(now, mavlink.MAV_SEVERITY_INFO, fs.TEXT_DEACTIVATED)
+        return PX4_OFFBOARD
 
     def _fly_offboard(self, setpoint: Setpoint, gyro, attitude) -> np.ndarray:
         if isinstance(setpoint, ActuatorSetpoint):
@@ -335,9 +442,24 @@ class Autopilot:
         yaw = float(state.euler[2] if attitude is None else attitude[2])
         self.hold_target = HoldTarget(np.array(state.position, dtype=float), yaw)
 
+    def _update_land_detector(self, now: float, landed: bool) -> None:
+        if landed and self._landed_since is None:
+            self._landed_since = now
+        elif not landed:
+            self._landed_since = None
+        self._landed = landed
+
+    def _landed_for(self, now: float) -> float:
+        return 0.0 if self._landed_since is None else now - self._landed_since
+
+    def _on_param_change(self, name: str, value: float) -> None:
+        if name == "COM_OF_LOSS_T":
+            self.stream.loss_timeout = max(float(value), 0.0)
+
     def _reset(self, now: float, state) -> None:
         self.boot_time = now
-        self.custom_mode = PX4_HOLD
+        self.custom_mode = self.main_mode = PX4_HOLD
+        self.failsafe = None
         self.setpoint = None
         self.stream.clear()
         self.cascade.reset()

@@ -24,8 +24,11 @@ A software-in-the-loop quadrotor (DJI F450 by default) behind an emulated PX4 au
 It streams telemetry at PX4's onboard-link rates (ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50 Hz,
 LOCAL_POSITION_NED 30 Hz, HIGHRES_IMU 50 Hz, HEARTBEAT 1 Hz, ...), answers commands
 (arm/disarm, DO_SET_MODE, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, ...) and flies the companion's
-SET_ACTUATOR_CONTROL_TARGET / SET_ATTITUDE_TARGET set-points in OFFBOARD, with PX4's rules:
-OFFBOARD only after 1 s of set-points at > 2 Hz, failover to HOLD 0.5 s after they stop.
+SET_ACTUATOR_CONTROL_TARGET / SET_ATTITUDE_TARGET set-points in OFFBOARD, with PX4 v1.13's rules
+and defaults (--px4-version 1.15 for v1.15's): OFFBOARD accepted on the first set-point, but
+kept out of by the RC-loss failsafe while no RC is connected unless COM_RCL_EXCEPT = 4; set-points
+silent for COM_OF_LOSS_T (1.0 s) -> COM_OBL_ACT (Land). No RC is connected unless
+SITL_RC_PRESENT = 1. Set parameters at boot with --param, at run time with PARAM_SET.
 Physics runs at 1 kHz in real time; all streams follow the simulated clock.
 
 With --autopilot ardupilot it behaves like ArduCopter instead: MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -51,6 +54,8 @@ examples:
   ni-mav-sitl --fault packet_loss@0+60=0.2:link0 --fault latency@0=0.05:link0
   ni-mav-sitl --rig gimbal --plant jsbsim --signing-key key.bin --speed-report
   ni-mav-sitl --autopilot ardupilot             ArduCopter on the wire (docs/sitl.md)
+  ni-mav-sitl --param COM_RCL_EXCEPT=4          PX4 without RC, ready for a companion
+  ni-mav-sitl --px4-version 1.15 --param SITL_RC_PRESENT=1   PX4 v1.15 with a pilot on the sticks
 
 It prints one line per link, then "ready" once the streams run; Ctrl-C or SIGTERM stops it
 (exit 0) and writes the truth log (--truth-log FILE.npz or FILE.csv).
@@ -77,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="autopilot to emulate on the wire (overrides [autopilot] flavour): "
                         "px4 (default) or ardupilot (ArduCopter: GUIDED_NOGPS, "
                         "SET_ATTITUDE_TARGET only, no streams until requested)")
+    parser.add_argument("--px4-version", choices=("1.13", "1.15"),
+                        help="PX4 version to emulate (overrides [autopilot] px4_version): its "
+                        "parameters, failsafes and inputs (1.15: no SET_ACTUATOR_CONTROL_TARGET)")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set an autopilot parameter at boot (repeat), as PX4's rcS "
+                        "'param set' or an ArduPilot defaults file; e.g. COM_RCL_EXCEPT=4")
     parser.add_argument("--start", choices=("hover", "ground"),
                         help="hover: armed in HOLD at the start altitude (default); "
                         "ground: landed and disarmed")
@@ -113,6 +124,8 @@ def load_config(args):
         autopilot = dataclasses.replace(autopilot, start=args.start)
     if args.autopilot:
         autopilot = dataclasses.replace(autopilot, flavour=args.autopilot)
+    if args.px4_version:
+        autopilot = dataclasses.replace(autopilot, px4_version=args.px4_version)
     faults = config.faults
     if args.fault:
         faults = _with_faults(faults, args.fault)
@@ -123,6 +136,31 @@ def _with_faults(schedule, specs: list[str]):
     from sitl.faults import FaultSchedule
 
     return schedule.merged(FaultSchedule.from_strings(specs))
+
+
+def boot_parameters(texts: list[str]) -> dict[str, float]:
+    """``--param NAME=VALUE`` arguments as a dict (ValueError on a malformed one)."""
+    values = {}
+    for text in texts:
+        name, sep, value = text.partition("=")
+        try:
+            values[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ValueError(f"--param {text!r}: expected NAME=VALUE with a number, e.g. "
+                             "COM_RCL_EXCEPT=4")
+    return values
+
+
+def apply_boot_parameters(autopilot, values: dict[str, float]) -> None:
+    """Set each parameter in the autopilot's store (ValueError naming an unknown one)."""
+    for name, value in values.items():
+        if name not in autopilot.params:
+            known = ", ".join(spec.name for spec in autopilot.params.specs)
+            raise ValueError(f"--param {name}: this autopilot has no such parameter (it has {known})")
+        if not autopilot.params.set(name, value):
+            raise ValueError(f"--param {name}={value:g}: not accepted (not finite)")
 
 
 def link_specs(args) -> list:
@@ -140,6 +178,7 @@ async def serve(args, config, specs, signing_key) -> int:
     from sitl.truth_log import TruthLog
 
     simulation = Simulation(config, seed=args.seed)
+    apply_boot_parameters(simulation.autopilot, boot_parameters(args.param))
     truth_log = None
     if args.truth_log is not None:
         decimation = max(1, round(simulation.physics_rate_hz / max(args.truth_rate, 1e-3)))
@@ -152,7 +191,7 @@ async def serve(args, config, specs, signing_key) -> int:
         loop.add_signal_handler(signum, stop.set)
     _say(f"ni-mav-sitl: {simulation.plant.name} plant ({config.plant.rig} rig), "
          f"{config.airframe.name}, physics {simulation.physics_rate_hz:g} Hz, "
-         f"{simulation.flavour.name} autopilot, start {config.autopilot.start}, "
+         f"{_autopilot_name(simulation)} autopilot, start {config.autopilot.start}, "
          f"{simulation.autopilot.mode_name}, "
          f"{'armed' if simulation.autopilot.armed else 'disarmed'}"
          f"{', signed' if signing_key else ''}")
@@ -165,6 +204,11 @@ async def serve(args, config, specs, signing_key) -> int:
     if truth_log is not None:
         _say(f"truth log: {truth_log.save(summary)}")
     return 0
+
+
+def _autopilot_name(simulation) -> str:
+    version = getattr(simulation.autopilot, "version", None)
+    return simulation.flavour.name + (f" v{version}" if version else "")
 
 
 def _summary_line(summary: dict) -> str:
@@ -184,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         config = load_config(args)
+        boot_parameters(args.param)
         specs = link_specs(args)
         signing_key = load_signing_key(args.signing_key) if args.signing_key else None
     except (ConfigError, ValueError, OSError) as exc:
@@ -191,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return asyncio.run(serve(args, config, specs, signing_key))
-    except OSError as exc:  # e.g. a udpin port already in use
+    except (OSError, ValueError) as exc:  # a udpin port already in use, an unknown --param
         print(f"ni-mav-sitl: {exc}", file=sys.stderr)
         return 2
 

@@ -7,8 +7,9 @@ may be NaN (MAVSDK sends NaN for unused ones): integer parameters read NaN as 0.
 
 Implemented commands: ``COMPONENT_ARM_DISARM`` (400; param2 = 21196 forces),
 ``DO_SET_MODE`` (176; param1 with ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``; PX4: param2 main mode,
-param3 sub mode; ArduCopter: param2 the mode number; an accepted ArduCopter mode change is
-followed by a HEARTBEAT, as ``Copter::set_mode`` sends one), ``SET_MESSAGE_INTERVAL`` (511),
+param3 sub mode; ArduCopter: param2 the mode number; an accepted PX4 mode change is followed by
+a stale HEARTBEAT, as PX4's threads can produce; the server sends ArduCopter's immediate
+HEARTBEAT on every mode change), ``SET_MESSAGE_INTERVAL`` (511),
 ``GET_MESSAGE_INTERVAL`` (510),
 ``REQUEST_MESSAGE`` (512), ``REQUEST_AUTOPILOT_CAPABILITIES`` (520) and
 ``PREFLIGHT_REBOOT_SHUTDOWN`` (246; reboot when disarmed).
@@ -177,10 +178,14 @@ class MessageHandler:
 
     def _change_mode(self, custom_mode: int):
         """Ask the autopilot for ``custom_mode``: (MAV_RESULT, extra replies)."""
+        before = self.sim.autopilot.custom_mode
         result = self.sim.autopilot.handle_set_mode(self.sim.time, custom_mode, self.sim.state)
         extra = []
-        if result == mavlink.MAV_RESULT_ACCEPTED and self.sim.flavour.heartbeat_on_mode_change:
-            extra.append(self.telemetry.heartbeat())        # ArduCopter: set_mode sends one
+        if result == mavlink.MAV_RESULT_ACCEPTED and self.sim.flavour.stale_heartbeat_after_ack:
+            # PX4's HEARTBEAT stream copies vehicle_status on its own thread: one sent just
+            # after the ACK can still carry the mode from before the change (seen on v1.15.4:
+            # 4 ms after the ACK). The SITL always sends that worst case.
+            extra.append(self.telemetry.heartbeat(custom_mode=before))
         return result, extra
 
     def _set_message_interval(self, params, streams):
@@ -202,7 +207,10 @@ class MessageHandler:
             return self._get_message_interval(params[1:], streams)
         if not self.telemetry.can_build(msg_id):
             return mavlink.MAV_RESULT_UNSUPPORTED, []
-        return mavlink.MAV_RESULT_ACCEPTED, [self.telemetry.build(msg_id)]
+        message = self.telemetry.build(msg_id)
+        if message is None:                 # nothing to send (PX4: RC_CHANNELS without RC)
+            return mavlink.MAV_RESULT_DENIED, []
+        return mavlink.MAV_RESULT_ACCEPTED, [message]
 
     def _request_capabilities(self, params, streams):
         if _whole(params[0]) != 1:

@@ -18,6 +18,7 @@ from ni_mav.errors import ConfigError
 from ni_mav.tomlreader import Table
 from sitl.dynamics import RIGS
 from sitl.faults import FaultSchedule
+from sitl.px4_failsafe import PX4_VERSIONS
 from sitl.sensors import DEFAULT_GYRO_NOISE, GYRO_FAULTS, SensorConfig
 
 PLANT_KINDS = ("builtin", "jsbsim", "paper")
@@ -78,11 +79,16 @@ class AutopilotConfig:
     start_altitude : float
         Start altitude [m].
     offboard_loss_timeout : float
-        PX4 ``COM_OF_LOSS_T`` [s]: set-point silence before the OFFBOARD failsafe.
+        PX4 ``COM_OF_LOSS_T`` at boot [s]: set-point silence before the OFFBOARD failsafe (PX4's
+        default 1.0 s; a ``PARAM_SET`` changes it at run time).
     offboard_min_rate_hz : float
-        Set-points must stream faster than this [Hz] (PX4: 2 Hz).
+        With a warm-up: set-points must stream faster than this [Hz].
     offboard_warmup : float
-        Seconds of set-point streaming before OFFBOARD is accepted [s] (PX4: about 1 s).
+        Seconds of set-point streaming demanded before OFFBOARD is accepted [s]. Real PX4 v1.13
+        and v1.15 accept OFFBOARD on the first set-point (0, the default).
+    px4_version : {"1.13", "1.15"}
+        PX4 flavour: which version's parameters, failsafes and inputs are emulated
+        (:mod:`sitl.px4_failsafe`).
     system_id, component_id : int
         The vehicle's MAVLink identity.
     flavour : {"px4", "ardupilot"}
@@ -97,9 +103,10 @@ class AutopilotConfig:
 
     start: str = "hover"
     start_altitude: float = 10.0
-    offboard_loss_timeout: float = 0.5
+    offboard_loss_timeout: float = 1.0
     offboard_min_rate_hz: float = 2.0
-    offboard_warmup: float = 1.0
+    offboard_warmup: float = 0.0
+    px4_version: str = "1.13"
     system_id: int = 1
     component_id: int = 1
     flavour: str = "px4"
@@ -199,11 +206,11 @@ def _parse_autopilot(table: Table) -> AutopilotConfig:
     autopilot = AutopilotConfig(
         start=table.choice("start", STARTS, "hover"),
         start_altitude=table.number("start_altitude_m", 10.0, 0.5, 1000.0, unit="m"),
-        offboard_loss_timeout=table.number("offboard_loss_timeout_s", 0.5, 0.0, 60.0, low_open=True,
-                                           unit="s"),
+        offboard_loss_timeout=table.number("offboard_loss_timeout_s", 1.0, 0.0, 60.0, unit="s"),
         offboard_min_rate_hz=table.number("offboard_min_rate_hz", 2.0, 0.0, 1000.0, low_open=True,
                                           unit="Hz"),
-        offboard_warmup=table.number("offboard_warmup_s", 1.0, 0.0, 60.0, unit="s"),
+        offboard_warmup=table.number("offboard_warmup_s", 0.0, 0.0, 60.0, unit="s"),
+        px4_version=table.choice("px4_version", PX4_VERSIONS, "1.13"),
         system_id=table.integer("system_id", 1, 1, 255),
         component_id=table.integer("component_id", 1, 1, 255),
         flavour=table.choice("flavour", FLAVOURS, "px4"),

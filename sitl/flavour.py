@@ -14,8 +14,12 @@ DO_SET_MODE            p2 main mode, p3 sub mode   p2 mode number
 streams on a new link  PX4 onboard rates           HEARTBEAT 1 Hz only (SRn_* 0)
 REQUEST_DATA_STREAM    ``commands.DATA_STREAMS``   ``ARDUPILOT_DATA_STREAMS``
 parameters             PX4 set, bytewise ints      ArduCopter set, C-cast
-AUTOPILOT_VERSION      PX4 v1.13.3, BYTEWISE       ArduCopter 4.5.7, C_CAST
-mode change accepted   ACK                         ACK + immediate HEARTBEAT
+AUTOPILOT_VERSION      PX4 v1.13.3 / v1.15.4       ArduCopter 4.5.7, C_CAST
+                       (``px4_version``), BYTEWISE
+mode change accepted   ACK + a stale HEARTBEAT     ACK + immediate HEARTBEAT on every link
+                       (the old mode)              (also on the autopilot's own changes)
+STATUSTEXT             every link (v1.13); links   every link
+                       with a GCS heartbeat (1.15)
 =====================  ==========================  =================================
 
 ArduCopter's ``base_mode`` (``GCS_MAVLINK_Copter::base_mode``): ``STABILIZE_ENABLED |
@@ -94,6 +98,7 @@ class Flavour:
     capabilities: int
     flight_sw_version: int
     heartbeat_on_mode_change: bool
+    stale_heartbeat_after_ack: bool
     base_mode: Callable[[object], int]
     custom_mode_from_command: Callable[[list], int]
 
@@ -115,6 +120,7 @@ PX4 = Flavour(
     parameter_table_class=ParameterTable, default_rates_hz=DEFAULT_RATES_HZ,
     optional_streams=OPTIONAL_STREAMS, data_streams=DATA_STREAMS, capabilities=CAPABILITIES,
     flight_sw_version=FLIGHT_SW_VERSION, heartbeat_on_mode_change=False,
+    stale_heartbeat_after_ack=True,
     base_mode=px4_base_mode, custom_mode_from_command=px4_mode_from_command)
 
 ARDUPILOT = Flavour(
@@ -125,6 +131,7 @@ ARDUPILOT = Flavour(
                                   - {mavlink.MAVLINK_MSG_ID_HEARTBEAT})),
     data_streams=ARDUPILOT_DATA_STREAMS, capabilities=ARDUPILOT_CAPABILITIES,
     flight_sw_version=ARDUPILOT_SW_VERSION, heartbeat_on_mode_change=True,
+    stale_heartbeat_after_ack=False,
     base_mode=arducopter_base_mode, custom_mode_from_command=arducopter_mode_from_command)
 
 FLAVOURS = {flavour.name: flavour for flavour in (PX4, ARDUPILOT)}

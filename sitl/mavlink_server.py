@@ -16,7 +16,8 @@ CRC, signing), the link's own stream intervals, counters, and the packet-loss fa
 ``FaultState.loss_probability(link name)`` applied to both directions, and the link latency fault
 ``FaultState.latency_for(link name)`` delaying what is sent on it. Incoming messages are handled
 as they arrive (:mod:`sitl.commands`); replies go back on the link they came on; STATUSTEXT
-events from the autopilot go to every link.
+events from the autopilot go to every link (PX4 v1.15: only to links on which a ground station's
+HEARTBEAT was heard), and the ArduCopter flavour's HEARTBEAT on a mode change too.
 
 With a signing key every link signs what it sends and refuses unsigned or badly signed traffic;
 ``SETUP_SIGNING`` installs (or, with an all-zero key, removes) a key at run time.
@@ -59,6 +60,9 @@ class Channel:
     streams: StreamSchedule
     counters: LinkCounters = field(default_factory=LinkCounters)
     unhandled: int = 0
+    #: A ground station (HEARTBEAT of MAV_TYPE_GCS) was heard on this link: PX4 v1.14+ sends
+    #: STATUSTEXT only to such links (``streams/STATUSTEXT.hpp``; seen on v1.15.4).
+    gcs_heard: bool = False
 
     @property
     def name(self) -> str:
@@ -107,6 +111,7 @@ class MavlinkServer:
         self.channels: list[Channel] = []
         self._by_link: dict[int, Channel] = {}
         self._reboots_seen = simulation.reboots
+        self._reported_mode = simulation.autopilot.custom_mode
         self._timing = _Timing()
 
     # ----------------------------------------------------------------- lifecycle
@@ -189,13 +194,29 @@ class MavlinkServer:
                     continue
                 if msg_id not in built:
                     built[msg_id] = self.telemetry.build(msg_id)
-                self._send(channel, built[msg_id])
+                if built[msg_id] is not None:       # e.g. RC_CHANNELS from PX4 without RC
+                    self._send(channel, built[msg_id])
 
     def _send_events(self) -> None:
+        """STATUSTEXT of the autopilot's events, and ArduCopter's HEARTBEAT on a mode change."""
+        self._announce_mode_change()
+        gcs_only = getattr(self.sim.autopilot, "statustext_to_gcs_only", False)
         for event in self.sim.autopilot.pop_events():
             message = mavlink.MAVLink_statustext_message(event.severity, event.text.encode())
             for channel in self.channels:
-                self._send(channel, message)
+                if channel.gcs_heard or not gcs_only:
+                    self._send(channel, message)
+
+    def _announce_mode_change(self) -> None:
+        """``Copter::set_mode`` queues a HEARTBEAT on every link (``ArduCopter/mode.cpp``)."""
+        mode = self.sim.autopilot.custom_mode
+        if mode == self._reported_mode:
+            return
+        self._reported_mode = mode
+        if self.sim.flavour.heartbeat_on_mode_change:
+            heartbeat = self.telemetry.heartbeat()
+            for channel in self.channels:
+                self._send(channel, heartbeat)
 
     def _send(self, channel: Channel, message) -> None:
         if self._lost(channel):
@@ -239,6 +260,8 @@ class MavlinkServer:
             if self._lost(channel):
                 channel.counters.dropped += 1
                 continue
+            if message.get_type() == "HEARTBEAT" and message.type == mavlink.MAV_TYPE_GCS:
+                channel.gcs_heard = True
             try:
                 replies = self.handler.handle(message, channel.streams)
             except Exception:  # a bad message must never stop the vehicle

@@ -2,10 +2,11 @@
 
 PX4's rules, emulated here (PX4 user guide, "Offboard Mode"; commander ``COM_OF_LOSS_T``):
 
-* the switch to OFFBOARD is accepted only once set-points have been streaming at more than
-  ``min_rate_hz`` (2 Hz) for about ``warmup`` (1 s);
-* in OFFBOARD, no set-point for ``loss_timeout`` (``COM_OF_LOSS_T``, 0.5 s) is a lost stream,
-  and the autopilot fails over.
+* the switch to OFFBOARD is accepted as soon as a set-point younger than ``loss_timeout``
+  exists (measured on real PX4 v1.13.3 and v1.15.4: no warm-up); ``warmup`` [s] can demand a
+  stream of more than ``min_rate_hz`` for that long first (0 by default, as PX4);
+* in OFFBOARD, no set-point for ``loss_timeout`` (``COM_OF_LOSS_T``, 1.0 s) is a lost stream,
+  and the autopilot fails over (:mod:`sitl.px4_failsafe`).
 
 "Streaming at more than ``min_rate_hz``" is checked exactly: every gap between consecutive
 set-points must be shorter than ``1 / min_rate_hz``. A longer gap restarts the warm-up.
@@ -86,8 +87,8 @@ class OffboardStream:
     """
 
     def __init__(self, min_rate_hz: float, warmup: float, loss_timeout: float) -> None:
-        if min_rate_hz <= 0 or warmup < 0 or loss_timeout <= 0:
-            raise ValueError("min_rate_hz and loss_timeout must be > 0, warmup >= 0")
+        if min_rate_hz <= 0 or warmup < 0 or loss_timeout < 0:
+            raise ValueError("min_rate_hz must be > 0, warmup and loss_timeout >= 0")
         self.max_gap = 1.0 / float(min_rate_hz)
         self.warmup = float(warmup)
         self.loss_timeout = float(loss_timeout)
@@ -111,10 +112,13 @@ class OffboardStream:
         return float("inf") if self._last is None else now - self._last
 
     def is_warm(self, now: float) -> bool:
-        """True if OFFBOARD may be entered at ``now``: alive for at least ``warmup``."""
-        if self._first is None or self.silence(now) >= self.max_gap:
+        """True if OFFBOARD may be entered at ``now``: a set-point younger than ``loss_timeout``,
+        and (with a ``warmup``) a stream alive for at least that long."""
+        if self._first is None or self.silence(now) >= self.loss_timeout:
             return False
-        return now - self._first >= self.warmup
+        if self.warmup == 0.0:
+            return True
+        return self.silence(now) < self.max_gap and now - self._first >= self.warmup
 
     def is_lost(self, now: float) -> bool:
         """True if the stream has been silent for ``loss_timeout`` or longer."""

@@ -35,6 +35,7 @@ DEFAULT_RATES_HZ = {
 
 #: Streams that may be requested although they are off by default.
 OPTIONAL_STREAMS = (
+    mavlink.MAVLINK_MSG_ID_RC_CHANNELS,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
     mavlink.MAVLINK_MSG_ID_VFR_HUD,

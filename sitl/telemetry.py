@@ -11,7 +11,8 @@ pymavlink message object (packed later, once per link). What each message carrie
 * ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``VFR_HUD``: true position and velocity
   (no position estimator), the global position by a flat-Earth map around :data:`HOME`.
 * ``ATTITUDE_TARGET``, ``SERVO_OUTPUT_RAW``, ``ACTUATOR_OUTPUT_STATUS``: the autopilot's reference
-  and outputs; ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``: its state.
+  and outputs; ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``: its state;
+  ``RC_CHANNELS``: the RC model (:mod:`sitl.rc`; PX4 sends none without a receiver).
 
 ``SYS_STATUS`` reports the SITL's counters: ``load`` is the real-time loop's load [permille],
 ``errors_comm`` the malformed datagrams/bytes refused on all links, ``errors_count1`` the
@@ -34,6 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.control.angles import euler_to_quaternion, quaternion_to_rotation
 from ni_mav.modes import Px4MainMode, px4_decode
+from sitl.rc import rc_channels_message
 
 #: Home position: PX4 SITL's default (Zurich), latitude/longitude [deg] and altitude AMSL [m].
 HOME = (47.397742, 8.545594, 488.0)
@@ -98,6 +100,7 @@ class Telemetry:
             mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
             mavlink.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            mavlink.MAVLINK_MSG_ID_RC_CHANNELS: self.rc_channels,
         }
 
     def can_build(self, msg_id: int) -> bool:
@@ -118,11 +121,18 @@ class Telemetry:
         return int(round((self.sim.time - self.sim.autopilot.boot_time) * 1e6))
 
     # ----------------------------------------------------------------- state
-    def heartbeat(self):
+    def heartbeat(self, custom_mode: int | None = None):
+        """``HEARTBEAT``; ``custom_mode`` overrides the mode reported (a stale heartbeat)."""
         autopilot, flavour = self.sim.autopilot, self.sim.flavour
+        mode = autopilot.custom_mode if custom_mode is None else custom_mode
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_QUADROTOR, flavour.mav_autopilot, flavour.base_mode(autopilot),
-            autopilot.custom_mode, autopilot.system_status, 3)
+            mode, autopilot.system_status, 3)
+
+    def rc_channels(self):
+        """``RC_CHANNELS`` from the RC model (:mod:`sitl.rc`); None where none is sent."""
+        return rc_channels_message(self.sim.autopilot.rc, self._boot_ms,
+                                   ardupilot=self.sim.flavour.name == "ardupilot")
 
     def sys_status(self):
         c = self.counters()
@@ -142,8 +152,9 @@ class Telemetry:
 
     def autopilot_version(self):
         flavour = self.sim.flavour
+        version = getattr(self.sim.autopilot, "flight_sw_version", flavour.flight_sw_version)
         return mavlink.MAVLink_autopilot_version_message(
-            flavour.capabilities, flavour.flight_sw_version, flavour.flight_sw_version, 0, 0,
+            flavour.capabilities, version, version, 0, 0,
             [0] * 8, [0] * 8, [0] * 8,
             0, 0, 0x4E494D4156000001, [0] * 18)
 

@@ -115,11 +115,16 @@ class SitlVehicle:
         return self.process.returncode
 
 
+#: What docs/deploy.md has every PX4 user without RC set before a companion can fly: no RC-loss
+#: failsafe in OFFBOARD (``COM_RCL_EXCEPT`` bit 2). :func:`running_sitl` applies it by default.
+PX4_COMPANION_SETUP = {"COM_RCL_EXCEPT": 4}
+
+
 def sitl_command(companion_port: int, gcs_port: int, *, start: str = "hover",
                  plant: str | None = None, rig: str | None = None, faults=(), pty: bool = False,
                  signing_key_file: str | Path | None = None, truth_log: str | Path | None = None,
                  seed: int | None = 0, config: str | Path | None = None,
-                 autopilot: str | None = None, extra_args=()) -> list[str]:
+                 autopilot: str | None = None, params=None, extra_args=()) -> list[str]:
     """The ``python -m sitl`` command line :func:`running_sitl` runs."""
     command = [sys.executable, "-m", "sitl",
                "--link", f"companion=udpout:127.0.0.1:{companion_port}",
@@ -132,6 +137,8 @@ def sitl_command(companion_port: int, gcs_port: int, *, start: str = "hover",
             command += [flag, str(value)]
     for spec in faults:
         command += ["--fault", spec]
+    for name, value in (params or {}).items():
+        command += ["--param", f"{name}={value:g}"]
     if pty:
         command.append("--pty")
     return command + list(extra_args)
@@ -141,8 +148,8 @@ def sitl_command(companion_port: int, gcs_port: int, *, start: str = "hover",
 def running_sitl(*, start: str = "hover", plant: str | None = None, rig: str | None = None,
                  faults=(), pty: bool = False, signing_key: bytes | str | Path | None = None,
                  truth_log: bool | str | Path = True, seed: int | None = 0,
-                 config: str | Path | None = None, autopilot: str | None = None, extra_args=(),
-                 ready_timeout: float = 60.0):
+                 config: str | Path | None = None, autopilot: str | None = None, params=None,
+                 extra_args=(), ready_timeout: float = 60.0):
     """Start ``ni-mav-sitl`` on free loopback ports; yield a :class:`SitlVehicle`; stop it.
 
     Parameters
@@ -164,6 +171,10 @@ def running_sitl(*, start: str = "hover", plant: str | None = None, rig: str | N
     autopilot : {"px4", "ardupilot"}, optional
         Emulated autopilot (``--autopilot``; default: the config's ``[autopilot] flavour``).
         With ``"ardupilot"`` nothing but HEARTBEAT streams until the client asks.
+    params : dict, optional
+        Autopilot parameters set at boot (``--param``). Default: :data:`PX4_COMPANION_SETUP` on
+        the PX4 flavour (the set-up docs/deploy.md asks of a user), nothing on ArduPilot; ``{}``
+        boots the bare autopilot defaults.
     extra_args : iterable of str
         More command-line arguments.
     ready_timeout : float
@@ -176,10 +187,12 @@ def running_sitl(*, start: str = "hover", plant: str | None = None, rig: str | N
         companion_port, gcs_port = free_udp_port(), free_udp_port()
         while gcs_port == companion_port:
             gcs_port = free_udp_port()
+        if params is None:
+            params = PX4_COMPANION_SETUP if autopilot in (None, "px4") else {}
         command = sitl_command(companion_port, gcs_port, start=start, plant=plant, rig=rig,
                                faults=faults, pty=pty, signing_key_file=key_file,
                                truth_log=log_path, seed=seed, config=config, autopilot=autopilot,
-                               extra_args=extra_args)
+                               params=params, extra_args=extra_args)
         process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                    text=True, bufsize=1, env=_environment())
         vehicle = SitlVehicle(process, f"udpin:127.0.0.1:{companion_port}",

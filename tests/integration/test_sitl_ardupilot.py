@@ -1,6 +1,6 @@
 """``ni-mav-sitl --autopilot ardupilot`` over real loopback UDP: ArduCopter on the wire.
 
-One SITL process (hover start, LOITER, armed) is shared by the module; the tests run in file
+One SITL process (hover start, GUIDED, armed) is shared by the module; the tests run in file
 order and each puts the vehicle in the mode it needs. Rates are checked on the vehicle's clock
 (``time_boot_ms``); attitude and altitude from the ATTITUDE / LOCAL_POSITION_NED it streams once
 asked.
@@ -97,7 +97,7 @@ def test_a_new_link_gets_nothing_but_arducopter_heartbeats(companion):
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
     assert hb.type == mavlink.MAV_TYPE_QUADROTOR
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-    assert hb.custom_mode == Mode.LOITER
+    assert hb.custom_mode == Mode.GUIDED
     for flag in (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
                  mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED, mavlink.MAV_MODE_FLAG_GUIDED_ENABLED):
         assert hb.base_mode & flag

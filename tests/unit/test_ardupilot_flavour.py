@@ -138,9 +138,9 @@ def test_angle_boost_keeps_vertical_thrust_and_fades_out_inverted():
 
 
 # ------------------------------------------------------------------------------ modes
-def test_hover_start_is_armed_in_loiter_and_ground_start_disarmed_in_stabilize(base_config):
+def test_hover_start_is_armed_in_guided_and_ground_start_disarmed_in_stabilize(base_config):
     sim = make_sim(base_config)
-    assert sim.autopilot.armed and sim.autopilot.custom_mode == Mode.LOITER
+    assert sim.autopilot.armed and sim.autopilot.custom_mode == Mode.GUIDED
     assert sim.autopilot.system_status == mavlink.MAV_STATE_ACTIVE
     assert texts(sim.autopilot)[0].startswith("ArduCopter V4.5.7")
     ground = make_sim(base_config, start="ground")
@@ -165,7 +165,7 @@ def test_other_modes_fail_with_arducopter_statustext(base_config, number, text):
     sim = make_sim(base_config)
     texts(sim.autopilot)
     assert sim.autopilot.handle_set_mode(sim.time, number, sim.state) == mavlink.MAV_RESULT_FAILED
-    assert sim.autopilot.custom_mode == Mode.LOITER
+    assert sim.autopilot.custom_mode == Mode.GUIDED
     assert any(t.startswith(text) for t in texts(sim.autopilot))
 
 
@@ -300,7 +300,7 @@ def test_rates_only_target_turns_the_vehicle_at_that_rate(base_config):
 
 # ------------------------------------------------------------------------------ GUID_TIMEOUT
 @pytest.mark.parametrize("options", [0, THRUST_AS_THRUST])
-def test_guid_timeout_levels_holds_altitude_and_says_so_once(base_config, options):
+def test_guid_timeout_levels_holds_altitude_and_says_nothing(base_config, options):
     sim = make_sim(base_config, guided_options=options, guided_timeout=0.5)
     ap = sim.autopilot
     ap.handle_set_mode(sim.time, int(Mode.GUIDED_NOGPS), sim.state)
@@ -309,9 +309,9 @@ def test_guid_timeout_levels_holds_altitude_and_says_so_once(base_config, option
     roll_step(sim, 1.0, ALL_RATES, thrust)
     last = sim.time
     fly(sim, 0.45)
-    assert np.degrees(sim.state.euler[0]) == pytest.approx(20.0, abs=1.5) and not texts(ap)
+    assert np.degrees(sim.state.euler[0]) == pytest.approx(20.0, abs=1.5) and not ap.angle.timed_out
     fly(sim, 0.1)
-    assert texts(ap) == ["SITL: guided timeout, level, climb 0"]
+    assert ap.angle.timed_out and not texts(ap)       # ArduCopter sends no STATUSTEXT
     z_timeout = sim.state.position[2]
     fly(sim, 2.0)
     assert abs(np.degrees(sim.state.euler[0])) < 1.5 and not texts(ap)
@@ -331,11 +331,10 @@ def test_guid_timeout_parameter_is_live_and_has_arducopters_floor(base_config):
     assert ap.params["GUID_TIMEOUT"] == 0.0
     roll_step(sim, 0.2, ALL_RATES, 0.5)
     assert ap.handle_attitude_target(sim.time, ALL_RATES, ROLL_20, (0, 0, 0), 0.5)
-    texts(ap)
     fly(sim, 0.09)
-    assert not texts(ap)
+    assert not ap.angle.timed_out
     fly(sim, 0.03)
-    assert texts(ap)
+    assert ap.angle.timed_out
 
 
 def test_land_descends_touches_down_and_disarms(base_config):
@@ -420,7 +419,7 @@ def test_heartbeat_and_version_say_arducopter(base_config):
     telemetry = Telemetry(sim, ServerCounters)
     hb = telemetry.heartbeat()
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.type == mavlink.MAV_TYPE_QUADROTOR
-    assert hb.custom_mode == Mode.LOITER
+    assert hb.custom_mode == Mode.GUIDED
     flags = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
              | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
              | mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -461,14 +460,14 @@ def command_long(command: int, *params: float):
     return mavlink.MAVLink(None, 1, 1).parse_buffer(data)[0]
 
 
-def test_do_set_mode_takes_the_mode_number_in_param2_and_answers_with_a_heartbeat(base_config):
+def test_do_set_mode_takes_the_mode_number_in_param2(base_config):
     sim = make_sim(base_config)
     handler = MessageHandler(sim, Telemetry(sim, ServerCounters), None, 1, 1,
                              reboot=lambda: None, setup_signing=lambda key: None)
     assert arducopter_mode_from_command([1, 20, 0, 0, 0, 0, 0]) == 20
     replies = handler.handle(command_long(mavlink.MAV_CMD_DO_SET_MODE, 1, 20), None).messages
-    assert replies[0].get_type() == "COMMAND_ACK" and replies[0].result == mavlink.MAV_RESULT_ACCEPTED
-    assert replies[1].get_type() == "HEARTBEAT" and replies[1].custom_mode == 20
+    assert [r.get_type() for r in replies] == ["COMMAND_ACK"]   # the server adds the HEARTBEAT
+    assert replies[0].result == mavlink.MAV_RESULT_ACCEPTED and sim.autopilot.custom_mode == 20
     replies = handler.handle(command_long(mavlink.MAV_CMD_DO_SET_MODE, 1, 3), None).messages
     assert [r.get_type() for r in replies] == ["COMMAND_ACK"]
     assert replies[0].result == mavlink.MAV_RESULT_FAILED
@@ -490,7 +489,7 @@ def test_command_line_and_config_select_the_flavour(tmp_path):
 
     config = load_config(build_parser().parse_args(["--autopilot", "ardupilot"]))
     assert config.autopilot.flavour == "ardupilot"
-    assert Simulation(config).autopilot.mode_name == "LOITER"
+    assert Simulation(config).autopilot.mode_name == "GUIDED"
     assert load_config(build_parser().parse_args([])).autopilot.flavour == "px4"
     path = tmp_path / "sitl.toml"
     path.write_text(f'[airframe]\nfile = "{default_airframe_path()}"\n[autopilot]\n'

@@ -12,6 +12,7 @@ from ni_mav.control.px4_cascade import Px4Cascade
 from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, PX4_STABILIZED, Px4MainMode, px4_custom_mode
 from sitl.autopilot import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST,
                             IGNORE_YAW_RATE, Autopilot)
+from sitl import px4_failsafe as fs
 from sitl.config import AutopilotConfig
 from sitl.plant import VehicleState
 
@@ -30,11 +31,19 @@ def hover_state(altitude: float = 10.0, landed: bool = False) -> VehicleState:
                         rotor_speeds=np.zeros(4), landed=landed)
 
 
-def make_autopilot(airframe, start: str = "hover", **overrides) -> Autopilot:
+#: What a companion without RC needs on PX4 (docs/deploy.md): no RC-loss failsafe in OFFBOARD.
+COMPANION_SETUP = {"COM_RCL_EXCEPT": 4}
+
+
+def make_autopilot(airframe, start: str = "hover", params=None, **overrides) -> Autopilot:
+    """A booted autopilot; ``params`` set after boot (default: :data:`COMPANION_SETUP`; ``{}``
+    leaves PX4's own defaults)."""
     config = AutopilotConfig(start=start, start_altitude=10.0, **overrides)
     autopilot = Autopilot(airframe, config, RATE_HZ)
     ground = start == "ground"
     autopilot.boot(0.0, hover_state(0.0 if ground else 10.0, landed=ground))
+    for name, value in (COMPANION_SETUP if params is None else params).items():
+        assert autopilot.params.set(name, value)
     return autopilot
 
 
@@ -95,30 +104,33 @@ def test_offboard_denied_without_setpoints(airframe):
     assert any("Offboard" in text for text in event_texts(autopilot))
 
 
-@pytest.mark.parametrize("stream_for, expected", [
-    (0.9, mavlink.MAV_RESULT_TEMPORARILY_REJECTED),
-    (1.1, mavlink.MAV_RESULT_ACCEPTED),
-])
-def test_offboard_needs_about_one_second_of_setpoints(airframe, stream_for, expected):
+def test_offboard_is_accepted_on_the_first_setpoint_as_real_px4(airframe):
     autopilot = make_autopilot(airframe)
-    last = stream_actuators(autopilot, 5.0, 5.0 + stream_for, rate_hz=10.0)
-    result = autopilot.handle_set_mode(last + 0.01, PX4_OFFBOARD, hover_state())
-    assert result == expected
-    assert (autopilot.custom_mode == PX4_OFFBOARD) == (expected == mavlink.MAV_RESULT_ACCEPTED)
+    assert autopilot.handle_actuator_controls(5.0, (0.0, 0.0, 0.0, 0.5))
+    assert autopilot.handle_set_mode(5.0005, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.custom_mode == PX4_OFFBOARD
 
 
-def test_offboard_denied_when_setpoints_are_too_slow(airframe):
+def test_offboard_needs_a_setpoint_younger_than_com_of_loss_t(airframe):
     autopilot = make_autopilot(airframe)
-    last = stream_actuators(autopilot, 0.0, 3.0, rate_hz=1.5)      # below the 2 Hz minimum
-    result = autopilot.handle_set_mode(last + 0.1, PX4_OFFBOARD, hover_state())
-    assert result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert autopilot.params["COM_OF_LOSS_T"] == 1.0                 # PX4's default
+    autopilot.handle_actuator_controls(5.0, (0.0, 0.0, 0.0, 0.5))
+    assert autopilot.handle_set_mode(6.01, PX4_OFFBOARD, hover_state()) \
+        == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 
 
-def test_offboard_warmup_restarts_after_a_gap(airframe):
-    autopilot = make_autopilot(airframe)
-    stream_actuators(autopilot, 0.0, 2.0, rate_hz=20.0)
-    last = stream_actuators(autopilot, 2.7, 3.2, rate_hz=20.0)      # 0.75 s gap, then 0.5 s
-    assert autopilot.handle_set_mode(last, PX4_OFFBOARD, hover_state()) != mavlink.MAV_RESULT_ACCEPTED
+def test_a_configured_warmup_still_demands_a_steady_stream(airframe):
+    autopilot = make_autopilot(airframe, offboard_warmup=1.0)
+    last = stream_actuators(autopilot, 5.0, 5.9, rate_hz=10.0)
+    assert autopilot.handle_set_mode(last + 0.01, PX4_OFFBOARD, hover_state()) \
+        == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    slow = make_autopilot(airframe, offboard_warmup=1.0)
+    last = stream_actuators(slow, 0.0, 3.0, rate_hz=1.5)             # below the 2 Hz minimum
+    assert slow.handle_set_mode(last + 0.1, PX4_OFFBOARD, hover_state()) \
+        == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    warm = make_autopilot(airframe, offboard_warmup=1.0)
+    last = stream_actuators(warm, 5.0, 6.1, rate_hz=10.0)
+    assert warm.handle_set_mode(last + 0.01, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
 
 
 def test_unsupported_mode_is_denied(airframe):
@@ -129,36 +141,129 @@ def test_unsupported_mode_is_denied(airframe):
     assert autopilot.custom_mode == PX4_STABILIZED
 
 
-# ------------------------------------------------------------------------------ stream loss
-def enter_offboard(autopilot: Autopilot) -> float:
-    last = stream_actuators(autopilot, 0.0, 1.5, rate_hz=50.0)
+def test_without_rc_offboard_is_acknowledged_but_not_entered(airframe):
+    """PX4 v1.13 defaults, no RC: ACCEPTED, "Failsafe enabled: No manual control stick input",
+    the navigation state stays AUTO.LOITER; COM_RCL_EXCEPT = 4 lets it in."""
+    autopilot = make_autopilot(airframe, params={})
+    assert autopilot.params["COM_RCL_EXCEPT"] == 0
+    autopilot.pop_events()
+    last = stream_actuators(autopilot, 0.0, 0.2, rate_hz=50.0)
     assert autopilot.handle_set_mode(last, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.custom_mode == PX4_HOLD and autopilot.main_mode == PX4_OFFBOARD
+    assert event_texts(autopilot) == [fs.TEXT_NO_STICKS]
+    autopilot.params.set("COM_RCL_EXCEPT", 4)
+    autopilot.handle_actuator_controls(last + 0.01, (0.0, 0.0, 0.0, 0.5))
+    autopilot.step(last + 0.02, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_OFFBOARD
+
+
+def test_a_pilot_on_the_sticks_lets_offboard_in_without_the_exception(airframe):
+    autopilot = make_autopilot(airframe, params={"SITL_RC_PRESENT": 1})
+    last = stream_actuators(autopilot, 0.0, 0.2, rate_hz=50.0)
+    assert autopilot.handle_set_mode(last, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.custom_mode == PX4_OFFBOARD
+
+
+# ------------------------------------------------------------------------------ stream loss
+def enter_offboard(autopilot: Autopilot, controls=(0.0, 0.0, 0.0, 0.5)) -> float:
+    last = stream_actuators(autopilot, 0.0, 1.5, rate_hz=50.0, controls=controls)
+    assert autopilot.handle_set_mode(last, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.custom_mode == PX4_OFFBOARD
     autopilot.pop_events()
     return last
 
 
-def test_stream_loss_fails_over_to_hold_after_com_of_loss_t(airframe):
-    autopilot = make_autopilot(airframe, offboard_loss_timeout=0.5)
+def test_outputs_stay_frozen_until_com_of_loss_t_then_px4_lands(airframe):
+    autopilot = make_autopilot(airframe)
+    last = enter_offboard(autopilot, controls=(0.1, 0.0, 0.0, 0.5))
+    frozen = autopilot.step(last + 0.01, hover_state(), np.zeros(3), np.zeros(3)).copy()
+    late = autopilot.step(last + 0.99, hover_state(), np.array([1.0, 0.0, 0.0]), np.zeros(3))
+    assert np.array_equal(late, frozen)                  # the last torque, open loop
+    assert autopilot.custom_mode == PX4_OFFBOARD and event_texts(autopilot) == []
+    autopilot.step(last + 1.001, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == fs.LAND              # COM_OBL_ACT 0 = Land (no RC)
+    assert event_texts(autopilot) == [fs.TEXT_LOSS_NO_RC, fs.TEXT_ACTIVATED]
+    assert autopilot.main_mode == PX4_OFFBOARD and autopilot.armed
+
+
+@pytest.mark.parametrize("params, expected", [
+    ({"COM_OBL_ACT": 1}, PX4_HOLD),
+    ({"COM_OBL_ACT": 2}, fs.RTL),
+    ({"SITL_RC_PRESENT": 1}, fs.POSCTL),                 # with RC: COM_OBL_RC_ACT 0 = Position
+    ({"SITL_RC_PRESENT": 1, "COM_OBL_RC_ACT": 5}, PX4_HOLD),
+])
+def test_loss_action_follows_the_px4_v113_parameters(airframe, params, expected):
+    autopilot = make_autopilot(airframe, params={**COMPANION_SETUP, **params})
     last = enter_offboard(autopilot)
-    state = hover_state()
-    autopilot.step(last + 0.45, state, np.zeros(3), np.zeros(3))
-    assert autopilot.custom_mode == PX4_OFFBOARD
-    assert event_texts(autopilot) == []
-    autopilot.step(last + 0.501, state, np.zeros(3), np.zeros(3))
-    assert autopilot.custom_mode == PX4_HOLD
-    events = autopilot.pop_events()
-    assert len(events) == 1 and "offboard" in events[0].text.lower()
-    assert events[0].severity <= mavlink.MAV_SEVERITY_WARNING
-    assert autopilot.armed
+    autopilot.step(last + 1.01, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == expected
 
 
-def test_loss_timeout_is_configurable(airframe):
-    autopilot = make_autopilot(airframe, offboard_loss_timeout=2.0)
+def test_loss_timeout_is_a_parameter(airframe):
+    autopilot = make_autopilot(airframe, params={**COMPANION_SETUP, "COM_OF_LOSS_T": 2.0})
     last = enter_offboard(autopilot)
     autopilot.step(last + 1.5, hover_state(), np.zeros(3), np.zeros(3))
     assert autopilot.custom_mode == PX4_OFFBOARD
     autopilot.step(last + 2.01, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == fs.LAND
+
+
+def test_px4_returns_to_offboard_by_itself_when_setpoints_resume(airframe):
+    autopilot = make_autopilot(airframe, params={**COMPANION_SETUP, "COM_OBL_ACT": 1})
+    last = enter_offboard(autopilot)
+    autopilot.step(last + 1.5, hover_state(), np.zeros(3), np.zeros(3))
     assert autopilot.custom_mode == PX4_HOLD
+    autopilot.pop_events()
+    autopilot.handle_actuator_controls(last + 3.0, (0.0, 0.0, 0.0, 0.5))
+    autopilot.step(last + 3.004, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_OFFBOARD
+    assert event_texts(autopilot) == [fs.TEXT_DEACTIVATED]
+
+
+def test_a_mode_request_ends_the_offboard_main_state(airframe):
+    autopilot = make_autopilot(airframe, params={**COMPANION_SETUP, "COM_OBL_ACT": 1})
+    last = enter_offboard(autopilot)
+    assert autopilot.handle_set_mode(last + 0.1, PX4_HOLD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    autopilot.handle_actuator_controls(last + 0.2, (0.0, 0.0, 0.0, 0.5))
+    autopilot.step(last + 0.3, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_HOLD and autopilot.main_mode == PX4_HOLD
+
+
+def test_land_descends_and_disarms_on_the_ground(airframe):
+    autopilot = make_autopilot(airframe)
+    assert autopilot.handle_set_mode(0.1, fs.LAND, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    height = [autopilot.hold_target.position[2]]
+    for t in np.arange(0.104, 1.104, 0.004):
+        autopilot.step(float(t), hover_state(), np.zeros(3), np.zeros(3))
+    height.append(autopilot.hold_target.position[2])
+    assert height[1] - height[0] == pytest.approx(0.7, abs=0.01)      # MPC_LAND_SPEED, NED down
+    for t in np.arange(2.0, 4.2, 0.004):
+        autopilot.step(float(t), hover_state(0.0, landed=True), np.zeros(3), np.zeros(3))
+    assert not autopilot.armed
+
+
+# ------------------------------------------------------------------------------ PX4 v1.15
+def test_v115_has_no_actuator_input_and_refuses_offboard_on_it(airframe):
+    autopilot = make_autopilot(airframe, px4_version="1.15")
+    assert "COM_OBL_ACT" not in autopilot.params
+    assert not autopilot.handle_actuator_controls(0.0, (0.0, 0.0, 0.0, 0.5))
+    assert autopilot.ignored_setpoints == 1
+    assert autopilot.handle_set_mode(0.01, PX4_OFFBOARD, hover_state()) \
+        == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert autopilot.flight_sw_version >> 16 == (1 << 8) | 15 and autopilot.statustext_to_gcs_only
+
+
+def test_v115_loss_without_rc_goes_to_position_mode_which_descends(airframe):
+    autopilot = make_autopilot(airframe, px4_version="1.15")
+    autopilot.handle_attitude_target(0.0, ALL_RATES_IGNORED, euler_to_quaternion([0, 0, 0]),
+                                     (0, 0, 0), 0.5)
+    assert autopilot.handle_set_mode(0.01, PX4_OFFBOARD, hover_state()) == mavlink.MAV_RESULT_ACCEPTED
+    autopilot.step(1.01, hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == fs.POSCTL
+    start = autopilot.hold_target.position[2]
+    for t in np.arange(1.014, 2.014, 0.004):
+        autopilot.step(float(t), hover_state(), np.zeros(3), np.zeros(3))
+    assert autopilot.hold_target.position[2] - start == pytest.approx(1.0, abs=0.02)  # MPC_Z_VEL_MAX_DN
 
 
 # ------------------------------------------------------------------------------ set-point paths
