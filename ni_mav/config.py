@@ -28,7 +28,10 @@ REFERENCE_MODES = ("fixed", "script", "mavlink")
 HANDOFFS = ("hold", "level", "stop")
 ENGAGE_MODES = ("auto", "pilot")
 AUTOPILOTS = ("auto", "px4", "ardupilot")
-ARDUPILOT_HANDOFF_MODES = {"ALT_HOLD": 2, "LOITER": 5, "BRAKE": 17, "LAND": 9}
+#: ``[safety] ardupilot_handoff_mode``: "auto" (None: chosen at hand-back, see
+#: :mod:`ni_mav.service.handoff`) or a fixed ArduCopter mode.
+ARDUPILOT_HANDOFF_MODES = {"auto": None, "ALT_HOLD": 2, "LOITER": 5, "BRAKE": 17, "LAND": 9}
+AUTOPILOT_HOLD_POLICIES = ("set", "refuse", "warn")
 
 
 def default_config_path() -> Path:
@@ -161,8 +164,11 @@ class SafetyConfig:
     handoff: str = "hold"
     level_duration: float = 2.0
     reengage_delay: float = 2.0
-    ardupilot_handoff_mode: int = 2
+    ardupilot_handoff_mode: int | None = None
     position_timeout: float = 0.5
+    max_autopilot_hold: float = 0.1
+    autopilot_hold: str = "set"
+    max_hold_excursion: float = math.radians(10.0)
 
 
 @dataclass(frozen=True)
@@ -446,7 +452,7 @@ def _parse_safety(table: Table, loop: LoopConfig) -> SafetyConfig:
     if timeout_ms / 1000.0 < loop.period:
         raise table.error("attitude_timeout_ms", timeout_ms,
                           f"at least one loop period ({loop.period * 1000:.1f} ms)")
-    handoff_mode = table.choice("ardupilot_handoff_mode", tuple(ARDUPILOT_HANDOFF_MODES), "ALT_HOLD")
+    handoff_mode = table.choice("ardupilot_handoff_mode", tuple(ARDUPILOT_HANDOFF_MODES), "auto")
     safety = SafetyConfig(
         attitude_timeout=timeout_ms / 1000.0,
         max_tilt=math.radians(table.number("max_tilt_deg", 45.0, 5.0, 80.0, unit="deg")),
@@ -456,6 +462,10 @@ def _parse_safety(table: Table, loop: LoopConfig) -> SafetyConfig:
         reengage_delay=table.number("reengage_delay_s", 2.0, 0.0, 600.0, unit="s"),
         ardupilot_handoff_mode=ARDUPILOT_HANDOFF_MODES[handoff_mode],
         position_timeout=table.number("position_timeout_ms", 500.0, 10.0, 10000.0, unit="ms") / 1000.0,
+        max_autopilot_hold=table.number("max_autopilot_hold_s", 0.1, 0.1, 60.0, unit="s"),
+        autopilot_hold=table.choice("autopilot_hold", AUTOPILOT_HOLD_POLICIES, "set"),
+        max_hold_excursion=math.radians(table.number("max_hold_excursion_deg", 10.0, 1.0, 90.0,
+                                                     unit="deg")),
     )
     table.finish()
     return safety

@@ -7,6 +7,10 @@
   the monotonic clock; ``latency`` is from the arrival of the ATTITUDE used to the send of the
   command; ``boot_ms`` is that ATTITUDE's ``time_boot_ms`` (to line the CSV up with autopilot or
   SITL logs).
+
+Both are flushed to the operating system at least every :data:`FLUSH_INTERVAL_S` (the control
+loop calls :meth:`Records.flush_due` every period), so a service killed with SIGKILL loses at
+most that much of its records: the part a user needs after an incident.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+#: Longest span of records a SIGKILL can lose [s] (the flush cost: ``ni-mav bench timing``).
+FLUSH_INTERVAL_S = 0.02
 
 CSV_COLUMNS = (
     "t", "state",
@@ -50,6 +57,11 @@ class TlogWriter:
             return
         self._file.write(struct.pack(">Q", int(self._clock() * 1e6)) + packet)
         self.packets += 1
+
+    def flush(self) -> None:
+        """Hand what was written to the operating system."""
+        if not self._file.closed:
+            self._file.flush()
 
     def close(self) -> None:
         """Flush and close."""
@@ -101,6 +113,11 @@ class LoopCsvWriter:
         self._writer.writerow(row.values())
         self.rows += 1
 
+    def flush(self) -> None:
+        """Hand what was written to the operating system."""
+        if not self._file.closed:
+            self._file.flush()
+
     def close(self) -> None:
         """Flush and close."""
         self._file.close()
@@ -123,6 +140,7 @@ class Records:
 
     tlog: TlogWriter | None = None
     csv: LoopCsvWriter | None = None
+    _last_flush: float = -math.inf
 
     @classmethod
     def open(cls, directory: str | Path | None, tlog: bool = True, loop_csv: bool = True,
@@ -145,6 +163,17 @@ class Records:
         """CSV hook for the control loop."""
         if self.csv is not None:
             self.csv.write(row)
+
+    def flush_due(self, now: float, interval: float = FLUSH_INTERVAL_S) -> bool:
+        """Flush both files to the OS if ``interval`` [s] passed since the last flush (``now`` on
+        any monotonic clock); True if it flushed."""
+        if now - self._last_flush < interval:
+            return False
+        self._last_flush = now
+        for writer in (self.tlog, self.csv):
+            if writer is not None:
+                writer.flush()
+        return True
 
     def paths(self) -> list[Path]:
         """Paths of the open files."""

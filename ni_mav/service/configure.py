@@ -3,20 +3,37 @@
 The I/O steps only; the service makes the state transitions around them. The autopilot's flavour
 (:mod:`ni_mav.service.flavour`) decides which streams are asked for; on ArduPilot the thrust
 semantics are read too (``GUID_OPTIONS``, ``WPNAV_SPEED_UP`` / ``_DN`` by PARAM_REQUEST_READ).
+
+What is read from the vehicle, and logged in words (what was read, and what fell back):
+
+* ``AUTOPILOT_VERSION`` (``MAV_CMD_REQUEST_MESSAGE``): PX4 v1.14+ has no
+  ``SET_ACTUATOR_CONTROL_TARGET`` input, so ``[output] mode = "actuator"`` is refused there
+  (a :class:`ConfigError` naming ``rates``);
+* the hold time of a dead companion's last set-point (``COM_OF_LOSS_T`` / ``GUID_TIMEOUT``), set
+  or refused per ``[safety] autopilot_hold`` (:mod:`ni_mav.service.autopilot_hold`), and the body
+  rate ceiling of ``rates`` mode that follows from it;
+* PX4's offboard-loss action (``COM_OBL_ACT`` on v1.13, ``COM_OBL_RC_ACT``) and RC-loss exception
+  (``COM_RCL_EXCEPT``): a warning when a dead companion would leave a vehicle that nothing holds,
+  or when PX4 will not enter OFFBOARD without RC;
+* ``RC_CHANNELS`` is streamed (5 Hz) so that hand-back and refusals know whether a pilot is there.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ni_mav.errors import ConfigError
 from ni_mav.service import engage as eng
 from ni_mav.service.ardupilot_thrust import ClimbRateLimits, ThrustSemantics, semantics_from_guid_options
+from ni_mav.service.autopilot_hold import (HOLD_PARAMETER, loss_action_warning, plan_hold,
+                                           px4_loss_action, rate_ceiling)
 from ni_mav.service.flavour import Px4Flavour
-from ni_mav.service.parameters import read_parameter
+from ni_mav.service.parameters import read_parameter, write_parameter
 
 log = logging.getLogger(__name__)
 
@@ -25,6 +42,18 @@ ACK_TIMEOUT_S = 1.0
 ACK_RETRIES = 3
 CONNECT_HINT_S = 10.0
 POLL_S = 0.01
+#: RC_CHANNELS rate asked for [Hz] (pilot presence for hand-back and refusals).
+RC_RATE_HZ = 5.0
+#: ``COM_RCL_EXCEPT`` bit that exempts OFFBOARD from PX4's RC-loss failsafe.
+RCL_EXCEPT_OFFBOARD = 4
+
+
+def px4_minor_version(flight_sw_version: int | None) -> int | None:
+    """PX4 ``flight_sw_version`` (major << 24 | minor << 16 | ...) as ``major * 100 + minor``
+    (113 for v1.13), or None when unknown."""
+    if not flight_sw_version:
+        return None
+    return ((flight_sw_version >> 24) & 0xFF) * 100 + ((flight_sw_version >> 16) & 0xFF)
 
 
 class Configurator:
@@ -49,6 +78,12 @@ class Configurator:
         #: ArduPilot only: what SET_ATTITUDE_TARGET.thrust means, and the climb-rate limits.
         self.thrust_semantics: ThrustSemantics | None = None
         self.climb_limits = ClimbRateLimits()
+        #: The hold time the service assumes after configuring [s] and the rates-mode ceiling.
+        self.hold_time = float("inf")
+        self.rate_ceiling = None
+        #: PX4 ``COM_RCL_EXCEPT`` (None: not read); for the refusal hint.
+        self.rcl_except: int | None = None
+        self.version: int | None = None
 
     async def wait_for_heartbeat(self) -> eng.AutopilotProfile:
         """Wait for the autopilot's HEARTBEAT (hinting every 10 s); its mode profile."""
@@ -73,10 +108,15 @@ class Configurator:
         altitude hold and always on ArduPilot); on ArduPilot read the thrust semantics; return
         the ATTITUDE rate measured over :data:`RATE_MEASURE_S` [Hz]."""
         rate = self.config.loop.rate_hz
+        await self.read_version()
         for request in self.profile.stream_requests(rate, self.config.thrust.mode):
             await self.request_interval(request.message_id, request.rate_hz)
+        await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
         if self.profile.name == "ardupilot":
             await self.read_thrust_semantics()
+        await self.secure_hold_time()
+        if self.profile.name == "px4":
+            await self.check_px4_failsafes()
         measured = await self.measure_attitude_rate()
         if measured == 0.0:
             log.error("no ATTITUDE from the autopilot: it must stream ATTITUDE on this link "
@@ -85,6 +125,89 @@ class Configurator:
             log.warning("ATTITUDE arrives at %.0f Hz, less than 90%% of the %.0f Hz asked for",
                         measured, rate)
         return measured
+
+    @property
+    def bytewise(self) -> bool:
+        """PX4 packs integer parameters bytewise; ArduPilot casts them."""
+        return self.profile.name == "px4"
+
+    async def read(self, name: str) -> float | None:
+        """One parameter of the vehicle (None: not answered)."""
+        return await read_parameter(self.link, self.vehicle.params, self.autopilot, name,
+                                    clock=self.clock, bytewise=self.bytewise)
+
+    async def read_version(self) -> int | None:
+        """``AUTOPILOT_VERSION`` by REQUEST_MESSAGE; refuses actuator output on PX4 v1.14+."""
+        command = eng.command_long(self.link.mav, self.autopilot, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                   mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        for _attempt in range(ACK_RETRIES):
+            self.link.send(command)
+            deadline = self.clock() + ACK_TIMEOUT_S
+            while self.vehicle.flight_sw_version is None and self.clock() < deadline:
+                await asyncio.sleep(POLL_S)
+            if self.vehicle.flight_sw_version is not None:
+                break
+        raw = self.vehicle.flight_sw_version
+        if raw is None:
+            log.warning("no AUTOPILOT_VERSION: autopilot version unknown")
+            return None
+        major, minor, patch = (raw >> 24) & 0xFF, (raw >> 16) & 0xFF, (raw >> 8) & 0xFF
+        log.info("autopilot: %s v%d.%d.%d (AUTOPILOT_VERSION)", self.profile.name, major, minor, patch)
+        self.version = major * 100 + minor
+        if self.profile.name == "px4" and self.version >= 114 and self.config.output.mode == "actuator":
+            raise ConfigError(self.config.source, "[output] mode", "actuator",
+                              f"'rates' (or 'attitude') on PX4 v{major}.{minor}: PX4 v1.14+ has no "
+                              "SET_ACTUATOR_CONTROL_TARGET input and answers OFFBOARD with "
+                              "TEMPORARILY_REJECTED; 'actuator' needs PX4 v1.13 or older")
+        return self.version
+
+    async def secure_hold_time(self) -> None:
+        """Bound how long a dead companion's last set-point is flown (module docstring)."""
+        safety = self.config.safety
+        name, _floor = HOLD_PARAMETER[self.profile.name]
+        value = await self.read(name)
+        plan = plan_hold(self.profile.name, value, safety.max_autopilot_hold, safety.autopilot_hold,
+                         self.config.source)
+        if plan.write is None:
+            (log.info if plan.effective <= safety.max_autopilot_hold else log.warning)("%s", plan.message)
+        else:
+            log.warning("%s", plan.message)
+            written = await write_parameter(self.link, self.vehicle.params, self.autopilot, name,
+                                            plan.write, mavlink.MAV_PARAM_TYPE_REAL32,
+                                            bytewise=self.bytewise, clock=self.clock)
+            if written is None or abs(written - plan.write) > 1e-3:
+                raise ConfigError(self.config.source, "[safety] autopilot_hold", "set",
+                                  f"a vehicle that accepts {name} = {plan.write:g} (it answered "
+                                  f"{'nothing' if written is None else f'{written:g}'}): set it "
+                                  "by hand, or autopilot_hold = \"warn\"")
+            log.warning("%s = %g s read back from the vehicle", name, written)
+        self.hold_time = plan.effective
+        if self.config.output.mode == "rates":
+            self.rate_ceiling = rate_ceiling(self.config.output.max_rate, plan.effective,
+                                             safety.max_hold_excursion)
+            log.info("rates mode: body rates clipped to %s deg/s (a rate held %g s turns the "
+                     "vehicle at most %.0f deg)",
+                     "/".join(f"{math.degrees(v):.0f}" for v in self.rate_ceiling),
+                     plan.effective, math.degrees(safety.max_hold_excursion))
+
+    async def check_px4_failsafes(self) -> None:
+        """PX4's offboard-loss action and RC-loss exception, in words (warnings only)."""
+        rc_present = self.vehicle.rc_centred(self.clock()) is not None
+        names = ["COM_OBL_RC_ACT", "COM_RCL_EXCEPT"] + (["COM_OBL_ACT"] if (self.version or 0) < 114 else [])
+        params = {}
+        for name in names:
+            value = await self.read(name)
+            if value is not None:
+                params[name] = value
+        described, action = px4_loss_action(self.version, params, rc_present)
+        warning = loss_action_warning(described, action, rc_present)
+        log.log(logging.WARNING if warning else logging.INFO, "%s",
+                warning or f"PX4's offboard-loss action: {action} ({described})")
+        self.rcl_except = None if "COM_RCL_EXCEPT" not in params else int(params["COM_RCL_EXCEPT"])
+        if self.rcl_except is not None and not rc_present and not self.rcl_except & RCL_EXCEPT_OFFBOARD:
+            log.warning("PX4 will not fly OFFBOARD without RC: COM_RCL_EXCEPT = %d (bit 2, "
+                        "Offboard, clear) and no RC_CHANNELS; set COM_RCL_EXCEPT = %d",
+                        self.rcl_except, self.rcl_except | RCL_EXCEPT_OFFBOARD)
 
     async def read_thrust_semantics(self) -> ThrustSemantics:
         """ArduPilot: ``GUID_OPTIONS`` bit 3 decides (unanswered: climb rate, with a warning)."""

@@ -246,9 +246,12 @@ def flavour_for(setting: str, heartbeat_autopilot: int | None,
     setting : {"auto", "px4", "ardupilot"}
     heartbeat_autopilot : int or None
         ``HEARTBEAT.autopilot`` of the vehicle (None before one arrived).
-    ardupilot_hold_mode : int
-        ``[safety] ardupilot_handoff_mode`` as an ArduCopter mode number.
+    ardupilot_hold_mode : int or None
+        ``[safety] ardupilot_handoff_mode`` as an ArduCopter mode number (None, "auto": the
+        service chooses at hand-back, :mod:`ni_mav.service.handoff`; BRAKE stands in here).
     """
     if detect_autopilot(setting, heartbeat_autopilot) == "ardupilot":
+        if ardupilot_hold_mode is None:      # "auto": the service chooses at hand-back
+            ardupilot_hold_mode = ArduCopterMode.BRAKE
         return ArduPilotFlavour(hold_mode=int(ardupilot_hold_mode))
     return Px4Flavour()

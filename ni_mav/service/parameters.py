@@ -1,16 +1,21 @@
 """Reading autopilot parameters (``PARAM_REQUEST_READ`` -> ``PARAM_VALUE``) while CONFIGURING.
 
 ArduPilot casts every value to the float ``param_value`` (``PARAM_ENCODE_C_CAST``), so integers
-such as ``GUID_OPTIONS`` are read back with ``int(round(value))``. PX4 packs integers bytewise; the
-service reads parameters only from ArduPilot.
+such as ``GUID_OPTIONS`` are read back with ``int(round(value))``. PX4 packs integers bytewise
+(the int32's bits in the float, ``PARAM_ENCODE_BYTEWISE``): :func:`read_parameter` with
+``bytewise=True`` unpacks them. Writing is ``PARAM_SET`` answered by the new ``PARAM_VALUE``
+(:func:`write_parameter`, which reads the value back).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import struct
 import time
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
 
 log = logging.getLogger(__name__)
 
@@ -19,12 +24,32 @@ PARAM_RETRIES = 3
 POLL_S = 0.01
 
 
+#: Integer ``MAV_PARAM_TYPE``s (bytewise-packed by PX4).
+INTEGER_TYPES = frozenset({mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8,
+                           mavlink.MAV_PARAM_TYPE_UINT16, mavlink.MAV_PARAM_TYPE_INT16,
+                           mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT32})
+
+
 @dataclass(frozen=True)
 class ParamValue:
-    """One ``PARAM_VALUE``: the value (as float) and when it arrived [s]."""
+    """One ``PARAM_VALUE``: the wire value (as float), its ``MAV_PARAM_TYPE``, arrival [s]."""
 
     value: float
     arrival: float
+    kind: int = mavlink.MAV_PARAM_TYPE_REAL32
+
+    def decoded(self, bytewise: bool) -> float:
+        """The parameter's value: integers unpacked from the float's bits when ``bytewise``."""
+        if bytewise and self.kind in INTEGER_TYPES:
+            return float(struct.unpack("<i", struct.pack("<f", self.value))[0])
+        return self.value
+
+
+def encode_value(value: float, kind: int, bytewise: bool) -> float:
+    """``PARAM_SET.param_value`` for ``value`` of ``kind`` (inverse of :meth:`ParamValue.decoded`)."""
+    if bytewise and kind in INTEGER_TYPES:
+        return struct.unpack("<f", struct.pack("<i", int(round(value))))[0]
+    return float(value)
 
 
 def param_id_text(param_id) -> str:
@@ -42,7 +67,8 @@ class ParameterCache:
 
     def on_param_value(self, message, arrival: float) -> None:
         """Store one PARAM_VALUE."""
-        self.values[param_id_text(message.param_id)] = ParamValue(float(message.param_value), arrival)
+        self.values[param_id_text(message.param_id)] = ParamValue(
+            float(message.param_value), arrival, int(message.param_type))
 
     def since(self, name: str, moment: float) -> ParamValue | None:
         """The value of ``name`` if it arrived at or after ``moment``."""
@@ -57,16 +83,35 @@ def param_request_read(mav, target: tuple[int, int], name: str):
 
 async def read_parameter(link, cache: ParameterCache, target: tuple[int, int], name: str,
                          timeout: float = PARAM_TIMEOUT_S, retries: int = PARAM_RETRIES,
-                         clock=time.monotonic) -> float | None:
+                         clock=time.monotonic, bytewise: bool = False) -> float | None:
     """Ask for ``name`` up to ``retries`` times, ``timeout`` [s] each; its value, or None."""
     request = param_request_read(link.mav, target, name)
+    answer = await _exchange(link, cache, request, name, timeout, retries, clock)
+    if answer is None:
+        log.warning("no PARAM_VALUE for %s after %d requests", name, retries)
+        return None
+    return answer.decoded(bytewise)
+
+
+async def write_parameter(link, cache: ParameterCache, target: tuple[int, int], name: str,
+                          value: float, kind: int, bytewise: bool = False,
+                          timeout: float = PARAM_TIMEOUT_S, retries: int = PARAM_RETRIES,
+                          clock=time.monotonic) -> float | None:
+    """``PARAM_SET`` ``name`` = ``value``; the value the autopilot answers with (read back), or
+    None if it never answered."""
+    request = link.mav.param_set_encode(target[0], target[1], name.encode("ascii"),
+                                        encode_value(value, kind, bytewise), kind)
+    answer = await _exchange(link, cache, request, name, timeout, retries, clock)
+    return None if answer is None else answer.decoded(bytewise)
+
+
+async def _exchange(link, cache, request, name, timeout, retries, clock) -> ParamValue | None:
     for _attempt in range(retries):
         sent_at = clock()
         link.send(request)
         while clock() - sent_at < timeout:
             answer = cache.since(name, sent_at)
             if answer is not None:
-                return answer.value
+                return answer
             await asyncio.sleep(POLL_S)
-    log.warning("no PARAM_VALUE for %s after %d requests", name, retries)
     return None

@@ -24,6 +24,8 @@ class LoopCounters:
         ACTIVE entries, FAILSAFE entries, mode/arm requests sent, autopilot reboots seen.
     loop_stalls : int
         Times the watchdog saw the loop stop ticking.
+    refusals : int
+        Mode requests the autopilot refused, by its ACK or by staying in another mode.
     """
 
     ticks: int = 0
@@ -35,6 +37,7 @@ class LoopCounters:
     requests: int = 0
     loop_stalls: int = 0
     reboots: int = 0
+    refusals: int = 0
 
 
 @dataclass

@@ -29,7 +29,8 @@ from ni_mav.records import LoopRow, Records
 from ni_mav.service import engage as eng
 from ni_mav.service.ardupilot_target import message_problems
 from ni_mav.service.ardupilot_thrust import ardupilot_thrust, safe_thrust_field
-from ni_mav.service.configure import Configurator
+from ni_mav.service.configure import RCL_EXCEPT_OFFBOARD, Configurator
+from ni_mav.service.handoff import ardupilot_handoff
 from ni_mav.service.loop import FixedRateTicker, Tick
 from ni_mav.service.notify import SystemdNotifier
 from ni_mav.service.outputs import OutputEncoder
@@ -46,6 +47,12 @@ log = logging.getLogger(__name__)
 NAN3 = (math.nan, math.nan, math.nan)
 ZERO3 = (0.0, 0.0, 0.0)
 STATUS_INTERVAL_S = 5.0
+#: PX4 sends HEARTBEAT at 1 Hz and refuses a faster interval: the service asks for one with
+#: MAV_CMD_REQUEST_MESSAGE this often [Hz], so that a mode change (PX4 re-entering OFFBOARD by
+#: itself, a refusal, the hand-back) is seen within 0.2 s instead of 1 s.
+MODE_POLL_HZ = 5.0
+#: LOCAL_POSITION_NED at most this old counts as a position estimate for the hand-back [s].
+POSITION_ESTIMATE_S = 1.0
 #: The control loop counts as stalled when it has not ticked for this many periods (or 0.25 s).
 STALL_PERIODS = 20
 #: States in which the loop checks the samples and streams set-points.
@@ -141,6 +148,11 @@ class NiMavService:
         self._configure_needed.set()
         self._ready_sent = False
         self._handed_back = False
+        #: The NI law ran on the last STANDBY tick (so engagement keeps its state).
+        self._law_warm = False
+        self._refusals_said: set = set()
+        #: The latest refusal, in words (None while the autopilot never refused).
+        self.last_refusal: str | None = None
         self._ping_interval = min(SystemdNotifier.watchdog_interval() or 1.0, 1.0)
 
     # =============================================================== lifecycle
@@ -169,7 +181,7 @@ class NiMavService:
                 tasks = [group.create_task(coroutine, name=name) for name, coroutine in (
                     ("receiver", self._receiver()), ("control-loop", self._control_loop()),
                     ("heartbeat", self._heartbeat()), ("watchdog", self._watchdog()),
-                    ("supervisor", self._supervisor()))]
+                    ("mode-poll", self._mode_poll()), ("supervisor", self._supervisor()))]
                 await self._wait_for_stop()
                 self.notifier.stopping()
                 await self._hand_back_for_shutdown()
@@ -237,6 +249,19 @@ class NiMavService:
                     mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, status))
             await asyncio.sleep(1.0)
 
+    async def _mode_poll(self) -> None:
+        """PX4: ask for a HEARTBEAT :data:`MODE_POLL_HZ` times a second in the flying states."""
+        request = None
+        while True:
+            await asyncio.sleep(1.0 / MODE_POLL_HZ)
+            if self.profile is None or self.profile.name != "px4" or self.state not in FLYING_STATES:
+                continue
+            if request is None:
+                request = eng.command_long(self.link.mav, self.autopilot,
+                                           mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                           mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+            self.link.send(request)
+
     async def _watchdog(self) -> None:
         stall_after = max(STALL_PERIODS * self.config.loop.period, 0.25)
         next_status = self.clock() + STATUS_INTERVAL_S
@@ -283,7 +308,15 @@ class NiMavService:
                 return
             self.machine.go(State.CONFIGURING, f"HEARTBEAT from {self.autopilot[0]}/{self.autopilot[1]} "
                                                f"({self.profile.name}, {self._mode_name()})")
-        self.attitude_rate_hz = await self.configurator.configure()
+        try:
+            self.attitude_rate_hz = await self.configurator.configure()
+        except ConfigError as exc:
+            log.error("%s", exc)
+            self.error = exc
+            self.request_stop(str(exc))
+            return
+        if self.configurator.rate_ceiling is not None:
+            self.encoder.max_rate = self.configurator.rate_ceiling
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
         self.vehicle.take_reboot()
@@ -308,11 +341,9 @@ class NiMavService:
         self.timers.last_tick = now
         self.counters.ticks += 1
         output = self._step(now) if self.state in FLYING_STATES else _Output()
-        if output.sent_at is None:
-            self.timers.streaming_since = None
-        elif self.timers.streaming_since is None:
-            self.timers.streaming_since = now
+        self._note_stream(now, output)
         self._record(tick, output)
+        self.records.flush_due(now)
         self._watchdog_ping(tick, now)
 
     def _step(self, now: float) -> _Output:
@@ -335,16 +366,89 @@ class NiMavService:
                             position_arrival=self.vehicle.position_arrival,
                             need_position=self.config.thrust.mode == "altitude")
 
+    def _note_stream(self, now: float, output: _Output) -> None:
+        """Set-points streamed without a break since ``timers.streaming_since``."""
+        if output.sent_at is None:
+            self.timers.streaming_since = None
+        elif self.timers.streaming_since is None:
+            self.timers.streaming_since = now
+
     def _standby(self, now: float, present: frozenset) -> _Output:
         if self._autopilot_offboard() and not self.stopping:
             if present:
                 return self._enter_failsafe(now, present)
             self._engage(now)
             return self._active(now, present)
-        output = self._send_safe(Stream.SAFE)
+        output = self._standby_setpoint(now, present)
+        self._note_stream(now, output)
+        self._report_refusal()
         if not present and not self.stopping:
             self._maybe_request_engagement(now)
         return output
+
+    def _standby_setpoint(self, now: float, present: frozenset) -> _Output:
+        """What STANDBY streams: set-points that are safe if the autopilot acts on them at once.
+
+        PX4 can enter OFFBOARD without being asked (it keeps OFFBOARD as its main state through a
+        failsafe and returns to it as soon as set-points flow), and a pilot can switch at any
+        moment. So while the attitude is good the NI law runs closed on it, holding level at the
+        current yaw, and its output is streamed (bumpless when the autopilot switches). Without a
+        good attitude: in ``actuator`` mode nothing (an open-loop torque is never safe to act
+        on), in the other modes their safe set-point, which the autopilot closes itself.
+        """
+        sample = self.vehicle.attitude
+        if present or sample is None:
+            self._law_warm = False
+            return _Output() if self.encoder.mode == "actuator" else self._send_safe(Stream.SAFE)
+        euler = sample.euler
+        reference = (0.0, 0.0, euler[2])
+        if not self._law_warm:
+            self.controller.reset()
+        torque = self.controller.update(euler, reference)
+        self._law_warm = True
+        message = self.encoder.command(torque, self.encoder.hover, reference, yaw=euler[2])
+        return _Output(reference=reference, torque=tuple(torque),
+                       filter_state=tuple(self.controller.filter_state), thrust=self.encoder.hover,
+                       sent_at=self._send(message))
+
+    def _report_refusal(self) -> None:
+        """Say once, in words, why the autopilot did not enter a requested mode."""
+        refusal = self.vehicle.take_refusal()
+        if refusal is None:
+            return
+        self.counters.refusals += 1
+        key = (refusal.requested, refusal.reported, refusal.result)
+        text = self._refusal_text(refusal)
+        self.last_refusal = text
+        if key in self._refusals_said:
+            log.debug("%s (again, %d refusals so far)", text, self.counters.refusals)
+            return
+        self._refusals_said.add(key)
+        log.error("%s", text)
+
+    def _refusal_text(self, refusal) -> str:
+        wanted = self.profile.mode_name(refusal.requested)
+        got = self.profile.mode_name(refusal.reported)
+        said = f' (autopilot: "{refusal.statustext}")' if refusal.statustext else ""
+        if refusal.result == mavlink.MAV_RESULT_ACCEPTED:
+            head = f"the autopilot acknowledged {wanted} but stayed in {got}{said}"
+        else:
+            head = f"the autopilot refused {wanted} (MAV_RESULT {refusal.result}){said}"
+        return head + self._refusal_hint(refusal)
+
+    def _refusal_hint(self, refusal) -> str:
+        if self.profile.name != "px4" or refusal.requested != self.profile.offboard_mode:
+            return ""
+        if refusal.result == mavlink.MAV_RESULT_ACCEPTED:
+            rcl = self.configurator.rcl_except
+            if rcl is not None and not rcl & RCL_EXCEPT_OFFBOARD:
+                return (f": PX4's RC-loss failsafe keeps it out of OFFBOARD without RC "
+                        f"(COM_RCL_EXCEPT = {rcl}); set COM_RCL_EXCEPT = {rcl | RCL_EXCEPT_OFFBOARD}")
+            return ": a PX4 failsafe keeps it out (no RC and COM_RCL_EXCEPT, or no position estimate)"
+        if refusal.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+            return (": PX4 sees no valid set-point stream (PX4 v1.14+ ignores "
+                    'SET_ACTUATOR_CONTROL_TARGET: use [output] mode = "rates")')
+        return ""
 
     def _active(self, now: float, present: frozenset) -> _Output:
         if present:
@@ -357,6 +461,7 @@ class NiMavService:
         euler = self.vehicle.attitude.euler
         reference = self.reference.value(now, euler)
         torque = self.controller.update(euler, reference)
+        self._law_warm = True
         thrust = self.thrust.value(euler, self.vehicle.position_z)
         message = self.encoder.command(torque, thrust, reference, yaw=euler[2])
         return _Output(reference=tuple(reference), torque=tuple(torque),
@@ -364,6 +469,7 @@ class NiMavService:
                        sent_at=self._send(message))
 
     def _failsafe(self, now: float, present: frozenset) -> _Output:
+        self._law_warm = False
         offboard = self._autopilot_offboard()
         elapsed = now - self.timers.failsafe_started
         if self.plan.hold_after is not None and offboard and elapsed >= self.plan.hold_after \
@@ -402,7 +508,8 @@ class NiMavService:
 
     def _engage(self, now: float) -> None:
         euler = self.vehicle.attitude.euler
-        self.controller.reset()
+        if not self._law_warm:       # else the standby law was already flying: keep its state
+            self.controller.reset()
         self.reference.engage(euler, now)
         self.thrust.engage(self.vehicle.position_z)
         self.timers.engaged_at = now
@@ -410,8 +517,9 @@ class NiMavService:
         self.machine.go(State.ACTIVE, f"autopilot in {self._mode_name()}; NI law engaged")
 
     def _maybe_request_engagement(self, now: float) -> None:
+        since = self.timers.streaming_since
         inputs = eng.EngageInputs(
-            streaming_for=_since(now, self.timers.streaming_since),
+            streaming_for=0.0 if since is None else now - since,
             armed=eng.is_armed(self.vehicle.base_mode), clear_for=self.monitor.clear_for(now),
             since_exit=_since(now, self.timers.last_exit),
             since_request=_since(now, self.timers.last_request),
@@ -422,7 +530,7 @@ class NiMavService:
             self._send(eng.arm_command(self.link.mav, self.autopilot))
         elif request is eng.Request.OFFBOARD:
             log.info("requesting %s", self.profile.mode_name(self.profile.offboard_mode))
-            self.vehicle.expect_mode(self.profile.offboard_mode)
+            self.vehicle.expect_mode(self.profile.offboard_mode, now)
             self._send(eng.set_mode_command(self.link.mav, self.autopilot, self.profile,
                                             self.profile.offboard_mode))
         if request is not None:
@@ -458,11 +566,22 @@ class NiMavService:
     def _request_hold(self, now: float) -> None:
         if self.profile is None:
             return
-        log.warning("handing control back: requesting %s", self.profile.mode_name(self.profile.hold_mode))
-        self.vehicle.expect_mode(self.profile.hold_mode)
-        self._send(eng.set_mode_command(self.link.mav, self.autopilot, self.profile, self.profile.hold_mode))
+        mode = self._hold_mode(now)
+        log.warning("handing control back: requesting %s", self.profile.mode_name(mode))
+        self.vehicle.expect_mode(mode, now)
+        self._send(eng.set_mode_command(self.link.mav, self.autopilot, self.profile, mode))
         self.timers.hold_requested_at = now
         self.counters.requests += 1
+
+    def _hold_mode(self, now: float) -> int:
+        """The hand-back mode: PX4 AUTO.LOITER; ArduPilot per ``ardupilot_handoff_mode``
+        (``"auto"``: :func:`ni_mav.service.handoff.ardupilot_handoff`)."""
+        if self.profile.name != "ardupilot" or self.config.safety.ardupilot_handoff_mode is not None:
+            return self.profile.hold_mode
+        position = is_fresh(self.vehicle.position_arrival, now, POSITION_ESTIMATE_S)
+        mode, reason = ardupilot_handoff(self.vehicle.rc_centred(now), position)
+        log.log(logging.ERROR if "LAND" in reason else logging.WARNING, "hand-back mode: %s", reason)
+        return mode
 
     # =============================================================== helpers
     def _autopilot_offboard(self) -> bool:

@@ -3,6 +3,14 @@
 Fed by the receiver task with the autopilot's messages only (the identity filter has already
 dropped everyone else). ``ATTITUDE`` angles are checked here (:func:`ni_mav.service.safety.angles_valid`)
 and only roll, pitch, yaw and ``time_boot_ms`` are read: the NI path uses no angular velocity.
+
+The flight mode comes from ``HEARTBEAT`` alone, never from a ``COMMAND_ACK``: real PX4 v1.13
+acknowledges OFFBOARD (ACCEPTED) and then stays in AUTO.LOITER when its RC-loss failsafe forbids
+OFFBOARD. After an accepted mode change, a HEARTBEAT that contradicts it and arrives within
+:data:`STALE_HEARTBEAT_S` of the ACK was built before the change (HEARTBEAT carries no time
+stamp; PX4's streams copy the vehicle status on their own thread, and v1.15.4 was seen sending
+one 4 ms after the ACK): it is counted and set aside. A later HEARTBEAT in another mode is a
+refusal (:class:`ModeRefusal`), whatever the ACK said.
 """
 
 from __future__ import annotations
@@ -17,6 +25,12 @@ from ni_mav.service.parameters import ParameterCache
 from ni_mav.service.safety import angles_valid, rebooted
 
 log = logging.getLogger(__name__)
+
+#: A HEARTBEAT contradicting an accepted mode change that arrives this soon after the ACK is
+#: older than the change [s] (PX4's commander runs every 10 ms; seen 4 ms after the ACK).
+STALE_HEARTBEAT_S = 0.05
+#: ``RC_CHANNELS`` older than this means no receiver is delivering [s].
+RC_TIMEOUT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -41,6 +55,38 @@ class Ack:
         return self.result == mavlink.MAV_RESULT_ACCEPTED
 
 
+@dataclass(frozen=True)
+class ModeRefusal:
+    """The autopilot did not enter a requested mode.
+
+    Attributes
+    ----------
+    requested, reported : int
+        ``custom_mode`` asked for, and the one the HEARTBEAT reports instead.
+    result : int
+        The ``MAV_RESULT`` of the request (ACCEPTED when the ACK said yes and the mode said no).
+    arrival : float
+    statustext : str
+        The autopilot's last STATUSTEXT, if any arrived since the request ("" otherwise: PX4
+        v1.14+ sends none to a companion link).
+    """
+
+    requested: int
+    reported: int | None
+    result: int
+    arrival: float
+    statustext: str = ""
+
+
+@dataclass(frozen=True)
+class RcSample:
+    """One ``RC_CHANNELS``: channel count, throttle (channel 3) PWM [us], arrival [s]."""
+
+    channel_count: int
+    throttle_pwm: int
+    arrival: float
+
+
 class VehicleView:
     """Latest autopilot state.
 
@@ -63,7 +109,14 @@ class VehicleView:
         self.position_arrival: float | None = None
         self.acks: dict[int, Ack] = {}
         self.params = ParameterCache()
+        self.rc: RcSample | None = None
+        self.flight_sw_version: int | None = None
+        self.statustext: tuple[str, float] = ("", -1.0)
+        self.stale_heartbeats = 0
+        self.refusal: ModeRefusal | None = None
         self._requested_mode: int | None = None
+        self._requested_at = 0.0
+        self._accepted_at: float | None = None
 
     def on_message(self, message, arrival: float) -> None:
         """Take one autopilot message into account."""
@@ -73,9 +126,30 @@ class VehicleView:
 
     def _on_heartbeat(self, message, arrival: float) -> None:
         self.heartbeat_arrival = arrival
-        self.custom_mode = int(message.custom_mode)
         self.base_mode = int(message.base_mode)
         self.autopilot_type = int(message.autopilot)
+        mode = int(message.custom_mode)
+        wanted = self._requested_mode
+        if wanted is not None and self._accepted_at is not None and mode != wanted \
+                and arrival - self._accepted_at < STALE_HEARTBEAT_S:
+            self.stale_heartbeats += 1      # built before the accepted change: not evidence
+            return
+        self.custom_mode = mode
+        if wanted is not None and self._accepted_at is not None:
+            if mode != wanted:
+                self._refused(mode, mavlink.MAV_RESULT_ACCEPTED, arrival)
+            self._requested_mode = self._accepted_at = None
+
+    def _refused(self, reported, result: int, arrival: float) -> None:
+        text, at = self.statustext
+        self.refusal = ModeRefusal(self._requested_mode, reported, result, arrival,
+                                   text if at >= self._requested_at else "")
+
+    def _on_rc_channels(self, message, arrival: float) -> None:
+        self.rc = RcSample(int(message.chancount), int(message.chan3_raw), arrival)
+
+    def _on_autopilot_version(self, message, arrival: float) -> None:
+        self.flight_sw_version = int(message.flight_sw_version)
 
     def _on_attitude(self, message, arrival: float) -> None:
         roll, pitch, yaw = message.roll, message.pitch, message.yaw
@@ -100,20 +174,40 @@ class VehicleView:
     def _on_command_ack(self, message, arrival: float) -> None:
         ack = Ack(int(message.result), arrival)
         self.acks[int(message.command)] = ack
-        if message.command == MAV_CMD_DO_SET_MODE and ack.accepted and self._requested_mode is not None:
-            # The autopilot switched; its next HEARTBEAT (up to 1 s away) will confirm it.
-            self.custom_mode = self._requested_mode
-        if not ack.accepted:
-            log.warning("autopilot refused command %d (MAV_RESULT %d)", message.command, message.result)
+        if message.command == MAV_CMD_DO_SET_MODE and self._requested_mode is not None:
+            if ack.accepted:
+                self._accepted_at = arrival     # the HEARTBEAT will tell whether it switched
+            else:
+                self._refused(self.custom_mode, ack.result, arrival)
+                self._requested_mode = None
 
     def _on_statustext(self, message, arrival: float) -> None:
         text = message.text if isinstance(message.text, str) else bytes(message.text).decode(errors="replace")
+        text = text.rstrip("\x00")
+        self.statustext = (text, arrival)
         level = logging.WARNING if message.severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO
         log.log(level, "autopilot: %s", text)
 
-    def expect_mode(self, custom_mode: int) -> None:
-        """Remember the mode just requested, so that its accepted COMMAND_ACK reports it."""
+    def expect_mode(self, custom_mode: int, now: float) -> None:
+        """Remember the mode just requested at ``now`` [s]: its ACK and the HEARTBEATs after it
+        confirm it or make a :class:`ModeRefusal`."""
         self._requested_mode = custom_mode
+        self._requested_at = now
+        self._accepted_at = None
+
+    def take_refusal(self) -> ModeRefusal | None:
+        """The refusal seen since the last call, once."""
+        refusal, self.refusal = self.refusal, None
+        return refusal
+
+    def rc_centred(self, now: float, centre_us: float = 1500.0, dead_zone_us: float = 100.0) -> bool | None:
+        """None: no receiver delivers (no fresh RC_CHANNELS with channels); else whether the
+        throttle stick (channel 3) sits within ``dead_zone_us`` of ``centre_us``."""
+        rc = self.rc
+        if rc is None or now - rc.arrival > RC_TIMEOUT_S or rc.channel_count < 3 \
+                or rc.throttle_pwm == 0:
+            return None
+        return abs(rc.throttle_pwm - centre_us) <= dead_zone_us
 
     def take_reboot(self) -> bool:
         """True once after a reboot was detected."""

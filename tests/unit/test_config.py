@@ -161,7 +161,7 @@ def test_missing_required_gain(tmp_path):
     ("reference", "mavlink_timeout_ms", 1.0, "a number in [10.0, 10000.0] ms"),
     ("safety", "max_tilt_deg", 90.0, "a number in [5.0, 80.0] deg"),
     ("safety", "handoff", "drop", "one of 'hold', 'level', 'stop'"),
-    ("safety", "ardupilot_handoff_mode", "STABILIZE", "one of 'ALT_HOLD'"),
+    ("safety", "ardupilot_handoff_mode", "STABILIZE", "one of 'auto', 'ALT_HOLD'"),
     ("engage", "mode", "manual", "one of 'auto', 'pilot'"),
     ("engage", "stream_before_s", -1.0, "a number in [0.0, 30.0] s"),
     ("log", "tlog", "yes", "true or false"),

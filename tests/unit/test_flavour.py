@@ -96,7 +96,8 @@ def test_only_px4_needs_a_warm_up_stream():
 
 
 def test_the_config_default_hand_back_mode_is_alt_hold():
-    assert flavour_for("ardupilot", None, CONFIG.safety.ardupilot_handoff_mode).hold_mode == 2
+    assert CONFIG.safety.ardupilot_handoff_mode is None          # "auto" by default
+    assert flavour_for("ardupilot", None, 2).hold_mode == 2
 
 
 # ----------------------------------------------------------------------------- output modes
