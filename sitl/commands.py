@@ -192,6 +192,10 @@ class MessageHandler:
         msg_id, interval_us = _whole(params[0]), float(params[1])
         if not math.isfinite(interval_us) or interval_us < -1:
             return mavlink.MAV_RESULT_DENIED, []
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT and self.sim.flavour.name == "px4":
+            # PX4: MavlinkReceiver::set_message_interval returns PX4_ERROR for HEARTBEAT
+            # (src/modules/mavlink/mavlink_receiver.cpp): MAV_RESULT_FAILED.
+            return mavlink.MAV_RESULT_FAILED, []
         if not streams.set_interval(msg_id, interval_us, self.sim.time):
             return mavlink.MAV_RESULT_UNSUPPORTED, []
         return mavlink.MAV_RESULT_ACCEPTED, []

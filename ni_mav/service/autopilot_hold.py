@@ -114,13 +114,14 @@ def rate_ceiling(max_rate, hold: float, max_excursion: float) -> np.ndarray:
     return np.minimum(max_rate, max_excursion / hold)
 
 
-def px4_loss_action(minor_version: int | None, params: dict, rc_present: bool) -> tuple[str, str]:
+def px4_loss_action(version: int | None, params: dict, rc_present: bool) -> tuple[str, str]:
     """PX4's offboard-loss action: (parameter = value text, action name).
 
-    v1.13 (``minor_version`` 13 or less, or unknown with ``COM_OBL_ACT`` present): ``COM_OBL_ACT``
-    without RC, ``COM_OBL_RC_ACT`` with it; v1.14+: ``COM_OBL_RC_ACT``.
+    ``version`` is ``major * 100 + minor`` (113 for v1.13). v1.13 and older (or unknown, with
+    ``COM_OBL_ACT`` present): ``COM_OBL_ACT`` without RC, ``COM_OBL_RC_ACT`` with it; v1.14+:
+    ``COM_OBL_RC_ACT``.
     """
-    legacy = "COM_OBL_ACT" in params and (minor_version is None or minor_version <= 13)
+    legacy = "COM_OBL_ACT" in params and (version is None or version <= 113)
     if legacy and not rc_present:
         name, table = "COM_OBL_ACT", OBL_ACT_V113
     else:

@@ -255,9 +255,10 @@ def test_leaving_guided_nogps_stops_the_ni_output(tmp_path):
     assert np.all(states[np.flatnonzero(states == "ACTIVE")[-1] + 1:] != "ACTIVE")
 
 
-def test_attitude_stall_hands_back_to_alt_hold(tmp_path):
-    """The watchdog: ATTITUDE stops for 1 s -> FAILSAFE -> ALT_HOLD, reported by the SITL."""
-    config = step_config()
+def test_attitude_stall_hands_back_to_the_configured_mode(tmp_path):
+    """The watchdog: ATTITUDE stops for 1 s -> FAILSAFE -> ALT_HOLD (a fixed
+    ardupilot_handoff_mode), reported by the SITL."""
+    config = step_config(safety=replace(DEFAULT.safety, ardupilot_handoff_mode=ALT_HOLD))
     with running_sitl(autopilot="ardupilot", faults=["attitude_stall@9+1"],
                       truth_log=tmp_path / "truth.npz") as vehicle:
         gcs = gcs_for(vehicle)

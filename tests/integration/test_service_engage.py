@@ -136,16 +136,18 @@ def test_pilot_mode_upstream_reference_and_altitude_hold(tmp_path):
     assert np.mean(height[-250:]) == pytest.approx(offset, rel=0.5)
 
 
-def test_ardupilot_engages_in_guided_nogps_and_hands_back_to_alt_hold(tmp_path):
-    """ArduCopter ignores SET_ACTUATOR_CONTROL_TARGET: fly body rates, in GUIDED_NOGPS."""
+def test_ardupilot_engages_in_guided_nogps_and_hands_back_to_brake(tmp_path):
+    """ArduCopter ignores SET_ACTUATOR_CONTROL_TARGET: fly body rates, in GUIDED_NOGPS. With the
+    SITL's throttle low (as ArduPilot's own SITL) and a position estimate, "auto" hands back to
+    BRAKE, which holds without a pilot."""
     config = CONFIG.with_overrides(output=replace(CONFIG.output, mode="rates"))
-    with running_sitl(extra_args=["--autopilot", "ardupilot"], truth_log=tmp_path / "truth.npz") as vehicle:
+    with running_sitl(autopilot="ardupilot", truth_log=tmp_path / "truth.npz") as vehicle:
         flight = fly(config, vehicle.companion_url, timeout=40, until=lambda s: engaged_for(s) > 2.0)
     assert flight.reason == "condition met", flight.service.machine.history
     assert flight.service.profile.name == "ardupilot"
     engaged = next(t for t in flight.service.machine.history if t.new is State.ACTIVE)
     assert "GUIDED_NOGPS" in engaged.reason
     left = next(t for t in flight.service.machine.history if t.old is State.ACTIVE)
-    assert "ALT_HOLD" in left.reason
+    assert "BRAKE" in left.reason
     assert flight.report.attitude_rate_hz > 0.9 * config.loop.rate_hz  # ArduPilot streams on request
-    assert int(np.load(tmp_path / "truth.npz")["custom_mode"].ravel()[-1]) == 2  # ALT_HOLD
+    assert int(np.load(tmp_path / "truth.npz")["custom_mode"].ravel()[-1]) == 17  # BRAKE

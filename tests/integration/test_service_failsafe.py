@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 
 from ni_mav.config import default_config_path, load_config
-from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD
+from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, Px4AutoSubMode, Px4MainMode, px4_custom_mode
 from ni_mav.records import read_loop_csv
 from ni_mav.service.service import NiMavService
 from ni_mav.service.states import State
@@ -26,6 +26,9 @@ from sitl.testing import running_sitl
 pytestmark = pytest.mark.integration
 
 CONFIG = load_config(default_config_path())
+PX4_LAND = px4_custom_mode(Px4MainMode.AUTO, Px4AutoSubMode.LAND)
+#: A vehicle whose offboard-loss action is Hold (COM_OBL_ACT 1), so a failover is easy to see.
+HOLD_ON_LOSS = {"COM_RCL_EXCEPT": 4, "COM_OBL_ACT": 1}
 
 
 def states(service) -> list[State]:
@@ -128,7 +131,10 @@ class GroundStation:
         self.connection.close()
 
 
-def test_killed_service_lets_the_autopilot_fail_over_to_hold():
+def test_killed_service_lets_the_autopilot_fail_over_to_land():
+    """SIGKILL in OFFBOARD: PX4 v1.13 flies the frozen outputs for COM_OF_LOSS_T (which the
+    service set to [safety] max_autopilot_hold_s, 0.1 s), then COM_OBL_ACT (default 0, Land),
+    with PX4's own texts."""
     with running_sitl() as vehicle:
         gcs = GroundStation(vehicle.gcs_url)
         process = subprocess.Popen(
@@ -153,25 +159,27 @@ def test_killed_service_lets_the_autopilot_fail_over_to_hold():
                 process.kill()
             gcs.close()
     after = [(t - killed, kind, value) for t, kind, value in gcs.events if t > killed]
-    warnings = [(dt, text) for dt, kind, text in after if kind == "STATUSTEXT" and "lost" in str(text)]
-    assert warnings, after
-    # PX4's COM_OF_LOSS_T = 0.5 s (simulated; generous for a loaded machine)
-    assert 0.3 < warnings[0][0] < 1.5
+    warnings = [(dt, text) for dt, kind, text in after
+                if kind == "STATUSTEXT" and "no offboard" in str(text)]
+    assert warnings and warnings[0][1] == "Failsafe enabled: no RC and no offboard", after
+    # COM_OF_LOSS_T = 0.1 s (simulated; generous for a loaded machine)
+    assert 0.05 < warnings[0][0] < 0.6
     modes = [value for _, kind, value in after if kind == "HEARTBEAT"]
-    assert modes and modes[-1] == PX4_HOLD
+    assert modes and modes[-1] == PX4_LAND
 
 
 @pytest.mark.parametrize("handoff, offboard_until, hold_from, max_tilt_deg", [
     # "level": level SET_ATTITUDE_TARGET for level_duration (1 s), then the HOLD request.
     ("level", 0.8, 1.3, 5.0),
-    # "stop": one zero-torque set-point, then silence; the autopilot's own 0.5 s stream-loss
-    # failover takes over (open loop until then).
-    ("stop", 0.3, 0.9, 15.0),
+    # "stop": one zero-torque set-point, then silence; the autopilot's own stream-loss failover
+    # takes over after COM_OF_LOSS_T (0.1 s, as the service set it; open loop until then).
+    ("stop", 0.05, 0.4, 15.0),
 ])
 def test_handoff_modes(tmp_path, handoff, offboard_until, hold_from, max_tilt_deg):
     stall_at = 9.0
     config = CONFIG.with_overrides(safety=replace(CONFIG.safety, handoff=handoff, level_duration=1.0))
-    with running_sitl(faults=[f"attitude_stall@{stall_at}+3"], truth_log=tmp_path / "truth.npz") as vehicle:
+    with running_sitl(faults=[f"attitude_stall@{stall_at}+3"], params=HOLD_ON_LOSS,
+                      truth_log=tmp_path / "truth.npz") as vehicle:
         flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=40,
                      until=lambda s: s.state is State.FAILSAFE and s.machine.time_in_state() > 2.0)
     assert State.FAILSAFE in states(flight.service), flight.service.machine.history
@@ -201,7 +209,7 @@ class StallingService(NiMavService):
 
 
 def test_a_stalled_control_loop_is_caught_by_the_watchdog(tmp_path):
-    with running_sitl(truth_log=tmp_path / "truth.npz") as vehicle:
+    with running_sitl(params=HOLD_ON_LOSS, truth_log=tmp_path / "truth.npz") as vehicle:
         service = StallingService(CONFIG, connect=vehicle.companion_url)
         flight = fly(CONFIG, vehicle.companion_url, service=service, timeout=40,
                      until=lambda s: s.state is State.FAILSAFE and s.machine.time_in_state() > 1.5)
@@ -209,7 +217,8 @@ def test_a_stalled_control_loop_is_caught_by_the_watchdog(tmp_path):
     failsafe = next(t for t in flight.service.machine.history if t.new is State.FAILSAFE)
     assert "control loop stalled" in failsafe.reason
     assert flight.report.loop["loop_stalls"] == 1
-    # The watchdog asked for HOLD before the autopilot's own 0.5 s stream-loss failover would have.
+    # With COM_OF_LOSS_T at 0.1 s the autopilot's own failover (Hold here) acts even before the
+    # watchdog (stall after 0.25 s) asks for HOLD: the vehicle is held either way.
     truth = np.load(tmp_path / "truth.npz")
     stalled = service.stalled_at_boot_ms / 1000.0
     assert truth_mode_at(truth, stalled - 0.1) == PX4_OFFBOARD

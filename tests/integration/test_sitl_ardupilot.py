@@ -213,16 +213,14 @@ def test_actuator_controls_are_ignored_and_counted(companion):
     assert abs(np.degrees(wait_message(companion, "ATTITUDE", 1.0).roll)) < 3.0
 
 
-def test_guid_timeout_levels_the_vehicle_and_says_so(companion):
+def test_guid_timeout_levels_the_vehicle_silently(companion):
     assert set_param(companion, "GUID_TIMEOUT", 0.5,
                      mavlink.MAV_PARAM_TYPE_REAL32).param_value == pytest.approx(0.5)
     received, last = stream_targets(companion, 1.5, ATTITUDE_ONLY, ROLL_20, 0.5)
     assert np.degrees(of_type(received, "ATTITUDE")[-1].roll) == pytest.approx(20.0, abs=2.0)
-    text = wait_message(companion, "STATUSTEXT", 3.0, lambda m: "guided timeout" in m.text)
-    assert text is not None
-    assert 0.4 <= time.monotonic() - last <= 1.5
-    attitude = collect(companion, 1.5, "ATTITUDE")
-    assert abs(np.degrees(attitude[-1].roll)) < 2.0
+    received = collect(companion, 2.0, ["ATTITUDE", "STATUSTEXT"])
+    assert of_type(received, "STATUSTEXT") == []                   # ArduCopter says nothing
+    assert abs(np.degrees(of_type(received, "ATTITUDE")[-1].roll)) < 2.0
     hb = wait_message(companion, "HEARTBEAT", 1.5)
     assert hb.custom_mode == Mode.GUIDED_NOGPS and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     set_param(companion, "GUID_TIMEOUT", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import time
 
 import numpy as np
@@ -175,7 +176,7 @@ def test_unsupported_commands_get_unsupported(companion, command):
 def test_connect_time_services_answer(companion):
     companion.mav.param_request_list_send(1, 1)
     params = {p.param_id: p for p in collect(companion, 1.0, "PARAM_VALUE")}
-    assert params["COM_OF_LOSS_T"].param_value == pytest.approx(0.5)
+    assert params["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)          # PX4's default
     assert params["COM_OF_LOSS_T"].param_count == len(params)
     companion.mav.mission_request_list_send(1, 1, mavlink.MAV_MISSION_TYPE_MISSION)
     assert wait_message(companion, "MISSION_COUNT", 2.0).count == 0
@@ -186,18 +187,32 @@ def test_connect_time_services_answer(companion):
 
 
 # ------------------------------------------------------------------------------ OFFBOARD
+def request_heartbeat(conn):
+    """PX4 refuses a faster HEARTBEAT interval; REQUEST_MESSAGE gets one now."""
+    assert send_command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HEARTBEAT).result \
+        == mavlink.MAV_RESULT_ACCEPTED
+    return wait_message(conn, "HEARTBEAT", 1.0, lambda m: m.get_srcComponent() == 1)
+
+
+def test_heartbeat_interval_is_refused_as_px4_does(companion):
+    ack = send_command(companion, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                       mavlink.MAVLINK_MSG_ID_HEARTBEAT, 50_000)
+    assert ack.result == mavlink.MAV_RESULT_FAILED
+
+
 def test_offboard_entry_rules_and_stream_loss_failover(companion, airframe):
-    send_command(companion, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 50_000)
+    """PX4 v1.13: OFFBOARD on the first set-point; set-points silent for COM_OF_LOSS_T (1 s) ->
+    "Failsafe enabled: no RC and no offboard" and COM_OBL_ACT (set to 1, Hold, here)."""
+    hold = struct.unpack("<f", struct.pack("<i", 1))[0]            # PX4 packs integers bytewise
+    companion.mav.param_set_send(1, 1, b"COM_OBL_ACT", hold, mavlink.MAV_PARAM_TYPE_INT32)
+    assert wait_message(companion, "PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_OBL_ACT") is not None
     thrust = airframe.hover_throttle
     ack = set_mode(companion, Px4MainMode.OFFBOARD)
     assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    stream_actuators(companion, 0.4, thrust)
-    assert set_mode(companion, Px4MainMode.OFFBOARD).result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    stream_actuators(companion, 0.9, thrust)
+    stream_actuators(companion, 0.05, thrust)
     assert set_mode(companion, Px4MainMode.OFFBOARD).result == mavlink.MAV_RESULT_ACCEPTED
     stream_actuators(companion, 0.3, thrust)
-    hb = wait_message(companion, "HEARTBEAT", 1.0, lambda m: m.get_srcComponent() == 1)
-    assert hb.custom_mode == PX4_OFFBOARD
+    assert request_heartbeat(companion).custom_mode == PX4_OFFBOARD
 
     # Attitude set-points in the same OFFBOARD session: PX4's cascade tilts the vehicle.
     roll_ref = 0.2
@@ -214,12 +229,13 @@ def test_offboard_entry_rules_and_stream_loss_failover(companion, airframe):
     target = [m for m in recent if m.get_type() == "ATTITUDE_TARGET"][-1]
     assert not target.type_mask & 128                               # the attitude loop runs
 
-    failsafe = wait_message(companion, "STATUSTEXT", 3.0, lambda m: "lost" in m.text.lower())
-    assert failsafe is not None and failsafe.severity <= mavlink.MAV_SEVERITY_WARNING
-    assert 0.4 <= time.monotonic() - last <= 1.5
-    hb = wait_message(companion, "HEARTBEAT", 1.0, lambda m: m.get_srcComponent() == 1)
+    failsafe = wait_message(companion, "STATUSTEXT", 3.0, lambda m: "no offboard" in m.text)
+    assert failsafe is not None and failsafe.text == "Failsafe enabled: no RC and no offboard"
+    assert 0.8 <= time.monotonic() - last <= 2.0
+    hb = request_heartbeat(companion)
     assert hb.custom_mode == PX4_HOLD and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    send_command(companion, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0)
+    assert set_mode(companion, Px4MainMode.AUTO, Px4AutoSubMode.LOITER).result \
+        == mavlink.MAV_RESULT_ACCEPTED                               # ends the OFFBOARD main state
 
 
 def test_non_finite_setpoints_are_rejected_and_counted(companion):
