@@ -111,7 +111,7 @@ def test_mavsdk_connects_reads_attitude_params_and_arms(vehicle):
     euler = seen["euler"]
     assert abs(euler.roll_deg) < 3.0 and abs(euler.pitch_deg) < 3.0        # level on the ground
     assert seen["flight_mode"] == seen["hold"]
-    assert seen["loss_timeout"] == pytest.approx(0.5)
-    assert seen["rc_except"] == 4                                          # PX4 bytewise int32
+    assert seen["loss_timeout"] == pytest.approx(1.0)                      # PX4 default
+    assert seen["rc_except"] == 4      # PX4 bytewise int32 (running_sitl sets the companion set-up)
     assert seen["armed"] is True and seen["disarmed"] is False
     assert vehicle.process.poll() is None
