@@ -167,7 +167,7 @@ class Records:
     def flush_due(self, now: float, interval: float = FLUSH_INTERVAL_S) -> bool:
         """Flush both files to the OS if ``interval`` [s] passed since the last flush (``now`` on
         any monotonic clock); True if it flushed."""
-        if now - self._last_flush < interval:
+        if now - self._last_flush < interval - 1e-6:        # 1 us: float slack on a tick grid
             return False
         self._last_flush = now
         for writer in (self.tlog, self.csv):

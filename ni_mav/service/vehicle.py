@@ -44,10 +44,11 @@ class AttitudeSample:
 
 @dataclass(frozen=True)
 class Ack:
-    """A COMMAND_ACK: the MAV_RESULT and when it arrived [s]."""
+    """A COMMAND_ACK: the MAV_RESULT, when it arrived [s], and the command."""
 
     result: int
     arrival: float
+    command: int = 0
 
     @property
     def accepted(self) -> bool:
@@ -117,6 +118,7 @@ class VehicleView:
         self._requested_mode: int | None = None
         self._requested_at = 0.0
         self._accepted_at: float | None = None
+        self._refused_commands: set[tuple[int, int]] = set()
 
     def on_message(self, message, arrival: float) -> None:
         """Take one autopilot message into account."""
@@ -172,7 +174,7 @@ class VehicleView:
         self.params.on_param_value(message, arrival)
 
     def _on_command_ack(self, message, arrival: float) -> None:
-        ack = Ack(int(message.result), arrival)
+        ack = Ack(int(message.result), arrival, int(message.command))
         self.acks[int(message.command)] = ack
         if message.command == MAV_CMD_DO_SET_MODE and self._requested_mode is not None:
             if ack.accepted:
@@ -180,6 +182,9 @@ class VehicleView:
             else:
                 self._refused(self.custom_mode, ack.result, arrival)
                 self._requested_mode = None
+        elif not ack.accepted and (ack.command, ack.result) not in self._refused_commands:
+            self._refused_commands.add((ack.command, ack.result))   # once per kind, not per retry
+            log.warning("autopilot refused command %d (MAV_RESULT %d)", ack.command, ack.result)
 
     def _on_statustext(self, message, arrival: float) -> None:
         text = message.text if isinstance(message.text, str) else bytes(message.text).decode(errors="replace")

@@ -78,3 +78,18 @@ def test_records_open_in_a_new_directory(tmp_path):
     only_csv = Records.open(tmp_path / "x", tlog=False, stem="s")
     assert [p.name for p in only_csv.paths()] == ["s.csv"]
     only_csv.close()
+
+
+def test_records_are_flushed_within_the_interval(tmp_path):
+    from ni_mav.records import FLUSH_INTERVAL_S
+
+    records = Records.open(tmp_path, stem="flush")
+    records.record_packet(b"\xfd" + b"\x00" * 20)
+    assert records.flush_due(100.0)
+    size = (tmp_path / "flush.tlog").stat().st_size
+    assert size == 8 + 21                                  # on disk without a close
+    records.record_packet(b"\xfd" + b"\x00" * 20)
+    assert not records.flush_due(100.0 + FLUSH_INTERVAL_S / 2)
+    assert records.flush_due(100.0 + FLUSH_INTERVAL_S)
+    assert (tmp_path / "flush.tlog").stat().st_size == 2 * (8 + 21)
+    records.close()
