@@ -34,6 +34,7 @@ from ni_mav.service.autopilot_hold import (HOLD_PARAMETER, loss_action_warning, 
                                            px4_loss_action, rate_ceiling)
 from ni_mav.service.flavour import Px4Flavour
 from ni_mav.service.parameters import read_parameter, write_parameter
+from ni_mav.service.refusal import RCL_EXCEPT_OFFBOARD
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +45,6 @@ CONNECT_HINT_S = 10.0
 POLL_S = 0.01
 #: RC_CHANNELS rate asked for [Hz] (pilot presence for hand-back and refusals).
 RC_RATE_HZ = 5.0
-#: ``COM_RCL_EXCEPT`` bit that exempts OFFBOARD from PX4's RC-loss failsafe.
-RCL_EXCEPT_OFFBOARD = 4
 
 
 def px4_minor_version(flight_sw_version: int | None) -> int | None:

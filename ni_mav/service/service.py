@@ -29,12 +29,13 @@ from ni_mav.records import LoopRow, Records
 from ni_mav.service import engage as eng
 from ni_mav.service.ardupilot_target import message_problems
 from ni_mav.service.ardupilot_thrust import ardupilot_thrust, safe_thrust_field
-from ni_mav.service.configure import RCL_EXCEPT_OFFBOARD, Configurator
+from ni_mav.service.configure import Configurator
 from ni_mav.service.handoff import ardupilot_handoff
 from ni_mav.service.loop import FixedRateTicker, Tick
 from ni_mav.service.notify import SystemdNotifier
 from ni_mav.service.outputs import OutputEncoder
 from ni_mav.service.reference import MavlinkReference, make_reference
+from ni_mav.service.refusal import refusal_text
 from ni_mav.service.report import LoopCounters, ServiceReport
 from ni_mav.service.safety import RECONFIGURE_FAULTS, Fault, FaultMonitor, SafetyInputs, Stream, \
     failsafe_plan, faults, is_fresh, may_leave_failsafe, shutdown_plan
@@ -418,7 +419,7 @@ class NiMavService:
             return
         self.counters.refusals += 1
         key = (refusal.requested, refusal.reported, refusal.result)
-        text = self._refusal_text(refusal)
+        text = refusal_text(self.profile, refusal, self.configurator.rcl_except)
         self.last_refusal = text
         if key in self._refusals_said:
             log.debug("%s (again, %d refusals so far)", text, self.counters.refusals)
@@ -426,19 +427,6 @@ class NiMavService:
         self._refusals_said.add(key)
         log.error("%s", text)
 
-    def _refusal_text(self, refusal) -> str:
-        wanted = self.profile.mode_name(refusal.requested)
-        got = self.profile.mode_name(refusal.reported)
-        said = f' (autopilot: "{refusal.statustext}")' if refusal.statustext else ""
-        if refusal.result == mavlink.MAV_RESULT_ACCEPTED:
-            head = f"the autopilot acknowledged {wanted} but stayed in {got}{said}"
-        else:
-            head = f"the autopilot refused {wanted} (MAV_RESULT {refusal.result}){said}"
-        return head + self._refusal_hint(refusal)
-
-    def _refusal_hint(self, refusal) -> str:
-        if self.profile.name != "px4" or refusal.requested != self.profile.offboard_mode:
-            return ""
         if refusal.result == mavlink.MAV_RESULT_ACCEPTED:
             rcl = self.configurator.rcl_except
             if rcl is not None and not rcl & RCL_EXCEPT_OFFBOARD:

@@ -93,3 +93,18 @@ def test_autopilot_version_is_kept(vehicle):
     vehicle.on_message(MAV.autopilot_version_encode(0, version, 0, 0, 0, [0] * 8, [0] * 8,
                                                     [0] * 8, 0, 0, 0, [0] * 18), 1.0)
     assert vehicle.flight_sw_version == version
+
+
+def test_refusal_text_names_the_parameter_to_set():
+    from ni_mav.service.flavour import Px4Flavour
+    from ni_mav.service.refusal import refusal_text
+    from ni_mav.service.vehicle import ModeRefusal
+
+    px4 = Px4Flavour()
+    stayed = ModeRefusal(PX4_OFFBOARD, PX4_HOLD, mavlink.MAV_RESULT_ACCEPTED, 1.0,
+                         "Failsafe enabled: No manual control stick input")
+    text = refusal_text(px4, stayed, 0)
+    assert "acknowledged OFFBOARD but stayed in AUTO.LOITER" in text
+    assert "No manual control stick input" in text and "set COM_RCL_EXCEPT = 4" in text
+    rejected = ModeRefusal(PX4_OFFBOARD, PX4_HOLD, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, 1.0)
+    assert 'mode = "rates"' in refusal_text(px4, rejected, 4)
