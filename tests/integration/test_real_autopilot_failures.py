@@ -98,9 +98,10 @@ def wait_active(process: subprocess.Popen, timeout: float = 40.0) -> list[str]:
 def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, kill_after_step):
     """Real ArduCopter flew the last rate-only set-point for GUID_TIMEOUT = 3 s and flipped
     (129 deg). The service sets GUID_TIMEOUT to [safety] max_autopilot_hold_s and clips the rates
-    so one held that long turns the vehicle <= max_hold_excursion_deg: the attitude must stay
-    within 15 deg of the range between the attitude at the kill and the last reference, and be
-    level within GUID_TIMEOUT + 1 s."""
+    so one held that long turns the vehicle <= max_hold_excursion_deg. The excursion is how far
+    the roll goes outside what is expected after the kill (anything between level, the attitude
+    at the kill and the last reference): at most 15 deg; and the vehicle is level (within 3 deg)
+    from GUID_TIMEOUT + 1 s on."""
     step_at = 2.0
     config = config_file(tmp_path, "rates", script=[(0.0, 0.0), (step_at, 20.0)])
     with running_sitl(autopilot="ardupilot", truth_log=tmp_path / "truth.npz") as vehicle:
@@ -125,9 +126,9 @@ def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, k
     roll = np.degrees(truth["euler"][:, 0])
     at_kill = float(np.interp(kill_boot_s, boot, roll))
     after = boot >= kill_boot_s
-    low, high = min(at_kill, reference), max(at_kill, reference)
+    low, high = min(0.0, at_kill, reference), max(0.0, at_kill, reference)
     outside = np.maximum(roll[after] - high, low - roll[after])
-    assert outside.max() <= 15.0, (at_kill, reference, roll[after].max())
+    assert outside.max() <= 15.0, (at_kill, reference, roll[after].max(), roll[after].min())
     hold = 0.1                                            # GUID_TIMEOUT as the service set it
     late = after & (boot >= kill_boot_s + hold + 1.0)
     assert late.any() and np.abs(roll[late]).max() < 3.0, roll[late][:5]
