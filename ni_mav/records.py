@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 #: Longest span of records a SIGKILL can lose [s] (the flush cost: ``ni-mav bench timing``).
-FLUSH_INTERVAL_S = 0.02
+FLUSH_INTERVAL_S = 0.01
 
 CSV_COLUMNS = (
     "t", "state",

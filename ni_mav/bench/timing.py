@@ -12,7 +12,10 @@ for ``seconds``, stop it with SIGTERM (an orderly hand-back) and read its per-lo
 * CPU time of the service (and of the SITL) as a share of one core over the measured window,
   from ``/proc/<pid>/stat`` (utime + stime);
 * the ATTITUDE rate the service measured while configuring, and the rate of fresh samples the
-  loop consumed while ACTIVE (ticks whose attitude differs from the previous tick's).
+  loop consumed while ACTIVE (ticks whose attitude differs from the previous tick's);
+* the cost of flushing the records every :data:`ni_mav.records.FLUSH_INTERVAL_S` (what bounds
+  the records a SIGKILL loses), measured on its own (:func:`records_flush_cost`): a flush per
+  flush interval of 250 Hz rows and packets, p50 / p99 / max [s] and the share of one core.
 """
 
 from __future__ import annotations
@@ -182,6 +185,32 @@ def loop_statistics(csv_path: Path, rate_hz: float, state: str = "ACTIVE") -> di
 
 
 # ------------------------------------------------------------------------------------ report
+def records_flush_cost(directory: Path, rate_hz: float = 250.0, seconds: float = 10.0) -> dict:
+    """Time :meth:`ni_mav.records.Records.flush_due` as the service calls it: one CSV row and two
+    packets (ATTITUDE in, a set-point out) per tick, ``seconds`` of ticks at ``rate_hz``."""
+    from ni_mav.records import FLUSH_INTERVAL_S, LoopRow, Records
+
+    records = Records.open(directory, stem="flush-cost")
+    row = LoopRow(t=0.0, state="ACTIVE", attitude=(0.01, -0.02, 0.3), reference=(0.0, 0.0, 0.3),
+                  torque=(0.1, -0.1, 0.0), filter_state=(0.2, 0.1, 0.0), thrust=0.44,
+                  period=1.0 / rate_hz, latency=0.001, overrun=False, boot_ms=123456.0)
+    packet = bytes(range(40))
+    costs = []
+    for tick in range(int(rate_hz * seconds)):
+        records.record_row(row)
+        records.record_packet(packet)
+        records.record_packet(packet)
+        start = time.perf_counter()
+        if records.flush_due(tick / rate_hz):
+            costs.append(time.perf_counter() - start)
+    records.close()
+    costs = np.asarray(costs)
+    return {"flush_interval_s": FLUSH_INTERVAL_S, "flushes": int(costs.size),
+            "flush_p50_s": float(np.percentile(costs, 50)),
+            "flush_p99_s": float(np.percentile(costs, 99)), "flush_max_s": float(costs.max()),
+            "core_share": float(costs.sum() / seconds)}
+
+
 def timing_table(results: list[dict]) -> str:
     """Markdown table of :func:`measure_rate` results (times in us / ms, CPU in %)."""
     from ni_mav.bench.table import Column, records_table
@@ -221,20 +250,25 @@ def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine:
             bar.advance(1, note=f"{rate:g} Hz done")
             if keep_logs:
                 shutil.copytree(Path(tmp), Path(keep_logs), dirs_exist_ok=True)
+        flush = records_flush_cost(Path(tmp))
     bar.close()
     print(f"# ni-mav bench timing ({seconds:g} s ACTIVE per rate; {machine['nproc']} x "
           f"{machine['cpu']}, Python {machine['python']})\n")
     print(timing_table(results))
+    print(f"\nrecords flushed every {1000 * flush['flush_interval_s']:.0f} ms (bounds what a SIGKILL "
+          f"loses): flush p50 {1e6 * flush['flush_p50_s']:.0f} us, p99 {1e6 * flush['flush_p99_s']:.0f} us, "
+          f"max {1e6 * flush['flush_max_s']:.0f} us, {100 * flush['core_share']:.2f} % of a core")
     for result in results:
         if not result["reached_active"]:
             print(f"\n{result['rate_hz']:g} Hz: the service never reached ACTIVE; its output:\n  "
                   + "\n  ".join(result["output_tail"]))
     if json_path:
         path = write_json(json_path, {"machine": machine, "config": config_path,
-                                      "seconds": seconds, "results": results})
+                                      "seconds": seconds, "results": results,
+                                      "records_flush": flush})
         print(f"json: {path}", file=sys.stderr)
     return 0 if all(r["reached_active"] and r.get("ticks", 0) > 1 for r in results) else 1
 
 
 __all__ = ["loop_statistics", "main", "measure_rate", "process_cpu_seconds", "rate_config",
-           "timing_table"]
+           "records_flush_cost", "timing_table"]

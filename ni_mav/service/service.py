@@ -427,17 +427,6 @@ class NiMavService:
         self._refusals_said.add(key)
         log.error("%s", text)
 
-        if refusal.result == mavlink.MAV_RESULT_ACCEPTED:
-            rcl = self.configurator.rcl_except
-            if rcl is not None and not rcl & RCL_EXCEPT_OFFBOARD:
-                return (f": PX4's RC-loss failsafe keeps it out of OFFBOARD without RC "
-                        f"(COM_RCL_EXCEPT = {rcl}); set COM_RCL_EXCEPT = {rcl | RCL_EXCEPT_OFFBOARD}")
-            return ": a PX4 failsafe keeps it out (no RC and COM_RCL_EXCEPT, or no position estimate)"
-        if refusal.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
-            return (": PX4 sees no valid set-point stream (PX4 v1.14+ ignores "
-                    'SET_ACTUATOR_CONTROL_TARGET: use [output] mode = "rates")')
-        return ""
-
     def _active(self, now: float, present: frozenset) -> _Output:
         if present:
             return self._enter_failsafe(now, present)

@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from ni_mav.config import ScriptStep, default_config_path, load_config
+from ni_mav.config import default_config_path, load_config
 from ni_mav.modes import PX4_OFFBOARD
 from ni_mav.records import FLUSH_INTERVAL_S, read_loop_csv
 from ni_mav.service.states import State
@@ -128,6 +128,8 @@ def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, k
     after = boot >= kill_boot_s
     low, high = min(0.0, at_kill, reference), max(0.0, at_kill, reference)
     outside = np.maximum(roll[after] - high, low - roll[after])
+    print(f"measured: killed {kill_after_step:g} s after the step, roll {at_kill:.1f} deg at the "
+          f"kill, peak {roll[after].max():.1f} deg, excursion {outside.max():.2f} deg")
     assert outside.max() <= 15.0, (at_kill, reference, roll[after].max(), roll[after].min())
     hold = 0.1                                            # GUID_TIMEOUT as the service set it
     late = after & (boot >= kill_boot_s + hold + 1.0)
@@ -165,6 +167,8 @@ def test_ardupilot_sigterm_hand_back_holds_height_without_a_pilot(tmp_path, thro
     window = (boot >= boot[handed]) & (boot <= boot[handed] + 5.0)
     change = np.abs(height[window] - height[handed]).max()
     expected = {0.0: BRAKE, 0.5: 5}[throttle] if handoff == "auto" else ALT_HOLD
+    print(f"measured: throttle {throttle:g}, {handoff}: mode {modes[-1] if modes else None}, "
+          f"height change over 5 s {change:.2f} m")
     assert modes and modes[-1] == expected
     if holds:
         assert change < 1.0, change
@@ -182,6 +186,7 @@ def test_px4_offboard_acknowledged_but_not_entered_is_never_active(tmp_path):
     history = flight.service.machine.history
     assert flight.reason == "condition met", history
     assert State.ACTIVE not in [t.new for t in history], history
+    print(f"measured: {flight.service.counters.refusals} refusal(s); said: {flight.service.last_refusal}")
     assert "COM_RCL_EXCEPT = 4" in flight.service.last_refusal
     assert "AUTO.LOITER" in flight.service.last_refusal
     truth = np.load(tmp_path / "truth.npz")
@@ -222,7 +227,10 @@ def test_px4_reentering_offboard_by_itself_flies_the_closed_loop_law(tmp_path):
     assert mode[reentry - 1] != PX4_OFFBOARD
     roll = np.degrees(truth["euler"][:, 0])
     window = (boot >= boot[reentry]) & (boot <= boot[reentry] + 1.5)
-    assert np.abs(roll[window] - roll[reentry]).max() < 2.0
+    deviation = np.abs(roll[window] - roll[reentry]).max()
+    print(f"measured: roll within {deviation:.2f} deg for 1.5 s after PX4 re-entered OFFBOARD; "
+          f"service ACTIVE {engaged.time - restarted.service.t0:.2f} s after its start")
+    assert deviation < 2.0
     assert "OFFBOARD" in engaged.reason
     columns = read_loop_csv(next((tmp_path / "restarted").glob("ni-mav-*.csv")))
     standby = (np.array(columns["state"]) == "STANDBY") & np.isfinite(columns["latency"])
@@ -248,6 +256,7 @@ def test_offboard_is_requested_only_after_stream_before_s_of_setpoints(tmp_path)
             request = message._timestamp
             break
     assert first_setpoint is not None and request is not None
+    print(f"measured: OFFBOARD requested {request - first_setpoint:.3f} s after the first set-point")
     assert request - first_setpoint >= DEFAULT.engage.stream_before - 0.01
 
 
@@ -281,6 +290,7 @@ def test_sigkill_loses_at_most_the_flush_interval_of_records(tmp_path):
     while (message := log.recv_match()) is not None:
         last = message._timestamp
     lost = killed - last
+    print(f"measured: last record {1000 * lost:.1f} ms before the SIGKILL")
     # At most one flush interval plus a loop period and the kill's own scheduling (measured:
     # see the closing note); a stall of the machine would show as a larger figure, not a loss.
     assert lost <= FLUSH_INTERVAL_S + 0.03, lost

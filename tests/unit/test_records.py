@@ -93,3 +93,10 @@ def test_records_are_flushed_within_the_interval(tmp_path):
     assert records.flush_due(100.0 + FLUSH_INTERVAL_S)
     assert (tmp_path / "flush.tlog").stat().st_size == 2 * (8 + 21)
     records.close()
+
+
+def test_flush_cost_bench_flushes_once_per_interval(tmp_path):
+    from ni_mav.bench.timing import records_flush_cost
+
+    cost = records_flush_cost(tmp_path, rate_hz=250.0, seconds=1.0)
+    assert cost["flushes"] == round(1.0 / cost["flush_interval_s"]) and 0.0 < cost["flush_p50_s"] <= cost["flush_max_s"]
