@@ -224,7 +224,8 @@ def run_demo(config, out: Path, plant: str | None = None, duration: float | None
     out.mkdir(parents=True, exist_ok=True)
     config = demo_config(config, out)
     truth = out / "sitl-truth.npz"
-    progress(f"starting the SITL ({plant or 'default'} plant) ...")
+    progress(f"starting the SITL ({plant or 'default'} plant; PX4 v1.13 defaults with "
+             "COM_RCL_EXCEPT = 4, the set-up docs/deploy.md asks for without RC) ...")
     with running_sitl(plant=plant, truth_log=truth) as vehicle:
         progress(f"SITL ready; service connecting on {vehicle.companion_url}")
         service = NiMavService(config, connect=vehicle.companion_url, duration=duration,

@@ -21,6 +21,14 @@ States (printed as they change): CONNECTING (waiting for the autopilot HEARTBEAT
 ACTIVE (the autopilot is in OFFBOARD and the NI law flies) -> FAILSAFE (stale or invalid
 attitude, tilt limit, lost heartbeat, autopilot reboot: control handed back per [safety] handoff).
 The gains are certified (`ni-mav check`) before anything is sent.
+
+While configuring it reads from the vehicle, and logs in words: the autopilot version (PX4 v1.14+
+has no actuator input: [output] mode "actuator" is refused there), the time the autopilot flies a
+dead companion's last set-point (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT; above
+[safety] max_autopilot_hold_s = 0.1 s it is set, or refused, per [safety] autopilot_hold), PX4's
+offboard-loss action and COM_RCL_EXCEPT. ACTIVE starts only when the autopilot's HEARTBEAT shows
+OFFBOARD / GUIDED_NOGPS, never on an acknowledgement alone; a refusal is said once, with the
+parameter to fix.
 """
 
 EPILOG = """\
@@ -28,7 +36,8 @@ examples:
   the project's own SITL, in two shells:
     ni-mav-sitl --link udpout:127.0.0.1:14540
     ni-mav run configs/ni-f450.toml --connect udpin:127.0.0.1:14540 --log-dir runs/
-  PX4 SITL (it sends to the companion port 14540; needs COM_RCL_EXCEPT=4 without RC):
+  PX4 SITL (it sends to the companion port 14540; needs COM_RCL_EXCEPT=4 without RC; v1.14+
+  needs [output] mode = "rates"; jMAVSim in real time: docs/deploy.md):
     ni-mav run configs/ni-f450.toml --connect udpin:0.0.0.0:14540
   a Pixhawk on a Raspberry Pi's UART (TELEM2 at 921600 baud, MAVLink 2):
     ni-mav run configs/ni-f450.toml --connect /dev/ttyAMA0:921600

@@ -294,3 +294,20 @@ def test_sigkill_loses_at_most_the_flush_interval_of_records(tmp_path):
     # At most one flush interval plus a loop period and the kill's own scheduling (measured:
     # see the closing note); a stall of the machine would show as a larger figure, not a loss.
     assert lost <= FLUSH_INTERVAL_S + 0.03, lost
+
+
+def test_px4_v115_rates_engages_and_warns_that_its_loss_action_descends(tmp_path, caplog):
+    """v1.15 defaults: COM_OBL_RC_ACT = 0 (Position) is the offboard-loss action even without RC,
+    and Position mode without stick input descends: the service says so at configure, sets
+    COM_OF_LOSS_T and flies rates."""
+    config = DEFAULT.with_overrides(output=replace(DEFAULT.output, mode="rates"))
+    with caplog.at_level("INFO"):
+        with running_sitl(extra_args=["--px4-version", "1.15"], truth_log=False) as vehicle:
+            flight = fly(config, vehicle.companion_url, timeout=30,
+                         until=lambda s: engaged_for(s) > 1.0)
+    assert flight.reason == "condition met", flight.service.machine.history
+    text = caplog.text
+    assert "px4 v1.15.4" in text
+    assert "offboard-loss action is Position (COM_OBL_RC_ACT = 0)" in text and "descends" in text
+    assert "COM_OF_LOSS_T = 0.1 s read back" in text
+    assert "body rates clipped to 100/100/100 deg/s" in text
