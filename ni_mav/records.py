@@ -8,9 +8,10 @@
   command; ``boot_ms`` is that ATTITUDE's ``time_boot_ms`` (to line the CSV up with autopilot or
   SITL logs).
 
-Both are flushed to the operating system at least every :data:`FLUSH_INTERVAL_S` (the control
-loop calls :meth:`Records.flush_due` every period), so a service killed with SIGKILL loses at
-most that much of its records: the part a user needs after an incident.
+Both are flushed to the operating system on the first loop tick at or after each
+:data:`FLUSH_INTERVAL_S` (the control loop calls :meth:`Records.flush_due` every period: every
+12 ms at 250 Hz), so a service killed with SIGKILL loses at most that much of its records: the
+part a user needs after an incident.
 """
 
 from __future__ import annotations

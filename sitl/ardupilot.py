@@ -61,6 +61,7 @@ from sitl.ardupilot_rules import AngleTarget, Rejection, interpret_attitude_targ
 from sitl.autopilot import IDLE_THROTTLE, AttitudeTargetReport, AutopilotEvent
 from sitl.climb_rate import ClimbRateController, angle_boost
 from sitl.hold_control import HoldController, HoldTarget
+from sitl.land_detector import LandDetector
 from sitl.rc import RcInput, stick_climb_rate
 
 Mode = ArduCopterMode
@@ -91,7 +92,7 @@ class AngleState:
     timed_out: bool = False
 
 
-class ArduCopterAutopilot:
+class ArduCopterAutopilot(LandDetector):
     """ArduCopter-like flight-mode logic and inner control around a plant.
 
     Parameters
@@ -447,15 +448,6 @@ class ArduCopterAutopilot:
         self.custom_mode = -1
         self._enter_mode(now, mode, state)
 
-    def _update_land_detector(self, now: float, landed: bool) -> None:
-        if landed and self._landed_since is None:
-            self._landed_since = now
-        elif not landed:
-            self._landed_since = None
-        self._landed = landed
-
-    def _landed_for(self, now: float) -> float:
-        return 0.0 if self._landed_since is None else now - self._landed_since
 
     def _disarm(self, now: float) -> None:
         self.armed = False

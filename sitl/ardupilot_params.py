@@ -166,20 +166,21 @@ class ParameterStore:
         return True
 
 
-class ArduPilotParameterTable:
-    """The parameter protocol over a :class:`ParameterStore` (same interface as
-    :class:`sitl.parameters.ParameterTable`).
+class StoreParameterTable:
+    """The parameter protocol over an autopilot's :class:`ParameterStore`; the flavours differ
+    only in how a value sits in the float of ``PARAM_VALUE`` / ``PARAM_SET``
+    (:meth:`to_wire`, :meth:`from_wire`) and whether a refused ``PARAM_SET`` is answered.
 
     Parameters
     ----------
-    autopilot : sitl.ardupilot.ArduCopterAutopilot
+    autopilot
         Its ``params`` store.
     system_id : int
-        Unused (``SYSID_THISMAV`` is in the store); kept for the common signature.
+        Unused (the id is in the store); kept for the common signature.
     """
 
-    #: ArduPilot sends nothing back for a refused (unknown or non-finite) PARAM_SET.
-    reply_when_refused = False
+    #: Answer a refused PARAM_SET with the value kept (PX4) or not at all (ArduPilot).
+    reply_when_refused = True
 
     def __init__(self, autopilot, system_id: int) -> None:
         self.store: ParameterStore = autopilot.params
@@ -196,14 +197,36 @@ class ArduPilotParameterTable:
         return self._index.get(name.rstrip("\x00"))
 
     def set(self, name: str, wire_value: float) -> int | None:
-        """``PARAM_SET`` (C-cast value): store it; the index, or None if ignored."""
-        name = name.rstrip("\x00")
-        if not self.store.set(name, wire_value):
+        """``PARAM_SET``: store the decoded value; the index, or None if refused."""
+        index = self.find(name)
+        if index is None:
             return None
-        return self._index[name]
+        name = self._names[index]
+        value = self.from_wire(wire_value, self.store.kinds[name])
+        if not math.isfinite(value) or not self.store.set(name, value):
+            return None
+        return index
 
     def message(self, index: int):
-        """``PARAM_VALUE`` for the parameter at ``index`` (value cast to float)."""
+        """``PARAM_VALUE`` for the parameter at ``index``."""
         name = self._names[index]
+        kind = self.store.kinds[name]
         return mavlink.MAVLink_param_value_message(
-            name.encode("ascii"), self.store[name], self.store.kinds[name], len(self._names), index)
+            name.encode("ascii"), self.to_wire(self.store[name], kind), kind, len(self._names), index)
+
+    @staticmethod
+    def to_wire(value: float, kind: int) -> float:
+        """The float that carries ``value`` (C cast)."""
+        return float(value)
+
+    @staticmethod
+    def from_wire(value: float, kind: int) -> float:
+        """Inverse of :meth:`to_wire`."""
+        return float(value)
+
+
+class ArduPilotParameterTable(StoreParameterTable):
+    """ArduPilot's encoding: every value cast to float (``PARAM_ENCODE_C_CAST``)."""
+
+    #: ArduPilot sends nothing back for a refused (unknown or non-finite) PARAM_SET.
+    reply_when_refused = False

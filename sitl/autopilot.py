@@ -58,6 +58,7 @@ from ni_mav.modes import (PX4_HOLD, PX4_OFFBOARD, Px4MainMode, px4_custom_mode, 
 from sitl import px4_failsafe as fs
 from sitl.ardupilot_params import ParameterStore
 from sitl.hold_control import HoldController, HoldTarget
+from sitl.land_detector import LandDetector
 from sitl.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
 from sitl.parameters import px4_param_specs
 from sitl.rc import RcInput, stick_climb_rate
@@ -123,7 +124,7 @@ class AttitudeTargetReport:
     thrust: float
 
 
-class Autopilot:
+class Autopilot(LandDetector):
     """PX4-like flight-mode logic and inner control around a plant.
 
     Parameters
@@ -442,15 +443,6 @@ class Autopilot:
         yaw = float(state.euler[2] if attitude is None else attitude[2])
         self.hold_target = HoldTarget(np.array(state.position, dtype=float), yaw)
 
-    def _update_land_detector(self, now: float, landed: bool) -> None:
-        if landed and self._landed_since is None:
-            self._landed_since = now
-        elif not landed:
-            self._landed_since = None
-        self._landed = landed
-
-    def _landed_for(self, now: float) -> float:
-        return 0.0 if self._landed_since is None else now - self._landed_since
 
     def _on_param_change(self, name: str, value: float) -> None:
         if name == "COM_OF_LOSS_T":

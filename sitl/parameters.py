@@ -9,40 +9,16 @@ Integers are sent the way PX4 sends them, "bytewise" (the int32's bits in the fl
 
 from __future__ import annotations
 
-import math
 import struct
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.ardupilot_params import ParameterStore, ParamSpec
+from sitl.ardupilot_params import ParamSpec, StoreParameterTable
 from sitl.px4_failsafe import px4_param_defaults
 from sitl.rc import RC_PARAM_DEFAULTS
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
-
-
-@dataclass
-class Parameter:
-    """One parameter: PX4 name (at most 16 characters), value, ``MAV_PARAM_TYPE``."""
-
-    name: str
-    value: float
-    kind: int
-
-    def wire_value(self) -> float:
-        """The float that goes into ``PARAM_VALUE.param_value``."""
-        if self.kind == INT32:
-            return struct.unpack("<f", struct.pack("<i", int(self.value)))[0]
-        return float(self.value)
-
-
-def decode_wire_value(value: float, kind: int) -> float:
-    """Inverse of :meth:`Parameter.wire_value` for an incoming ``PARAM_SET``."""
-    if kind == INT32:
-        return float(struct.unpack("<i", struct.pack("<f", value))[0])
-    return float(value)
 
 
 def px4_param_specs(version: str, hover_throttle: float, system_id: int) -> tuple[ParamSpec, ...]:
@@ -74,45 +50,19 @@ def px4_param_specs(version: str, hover_throttle: float, system_id: int) -> tupl
     )
 
 
-class ParameterTable:
-    """The PX4 parameter protocol over the autopilot's :class:`ParameterStore`.
+class ParameterTable(StoreParameterTable):
+    """PX4's encoding: integers bytewise (the int32's bits in the float,
+    ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``), floats as they are; a refused PARAM_SET
+    is answered with the value kept."""
 
-    Parameters
-    ----------
-    autopilot : sitl.autopilot.Autopilot
-        Its ``params`` store.
-    system_id : int
-        Unused (``MAV_SYS_ID`` is in the store); kept for the common signature.
-    """
+    @staticmethod
+    def to_wire(value: float, kind: int) -> float:
+        if kind == INT32:
+            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        return float(value)
 
-    def __init__(self, autopilot, system_id: int) -> None:
-        self.store: ParameterStore = autopilot.params
-        self._names = [spec.name for spec in self.store.specs]
-        self._index = {name: i for i, name in enumerate(self._names)}
-
-    def __len__(self) -> int:
-        return len(self._names)
-
-    def find(self, name: str, index: int = -1) -> int | None:
-        """Index of a parameter by name, or by ``index`` when it is >= 0; None if unknown."""
-        if 0 <= index < len(self._names):
-            return index
-        return self._index.get(name.rstrip("\x00"))
-
-    def set(self, name: str, wire_value: float) -> int | None:
-        """``PARAM_SET``: store the (bytewise-decoded) value; the index, or None if refused."""
-        index = self.find(name)
-        if index is None:
-            return None
-        name = self._names[index]
-        value = decode_wire_value(wire_value, self.store.kinds[name])
-        if not math.isfinite(value) or not self.store.set(name, value):
-            return None
-        return index
-
-    def message(self, index: int):
-        """``PARAM_VALUE`` for the parameter at ``index`` (integers bytewise)."""
-        name = self._names[index]
-        param = Parameter(name, self.store[name], self.store.kinds[name])
-        return mavlink.MAVLink_param_value_message(
-            name.encode("ascii"), param.wire_value(), param.kind, len(self._names), index)
+    @staticmethod
+    def from_wire(value: float, kind: int) -> float:
+        if kind == INT32:
+            return float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return float(value)

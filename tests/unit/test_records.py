@@ -99,4 +99,7 @@ def test_flush_cost_bench_flushes_once_per_interval(tmp_path):
     from ni_mav.bench.timing import records_flush_cost
 
     cost = records_flush_cost(tmp_path, rate_hz=250.0, seconds=1.0)
-    assert cost["flushes"] == round(1.0 / cost["flush_interval_s"]) and 0.0 < cost["flush_p50_s"] <= cost["flush_max_s"]
+    interval, period = cost["flush_interval_s"], 1.0 / 250.0
+    # the first tick at or after each interval flushes: every ceil(interval / period) ticks
+    assert cost["flushes"] == math.ceil(250.0 / math.ceil(interval / period - 1e-9))
+    assert 0.0 < cost["flush_p50_s"] <= cost["flush_max_s"]
