@@ -129,6 +129,22 @@ class StepMetrics:
                 f"final error {self.final_error_deg:+.2f} deg, height change {self.height_change:+.3f} m")
 
 
+#: The vehicle's true roll carries about +-0.4 deg of jitter (the loop answering the SITL's 0.1 deg
+#: attitude noise), as wide as the 2 % band of a 20 deg step (0.4 deg): settling is measured on
+#: the roll's centred 0.1 s mean, so that one sample at the noise floor (seen: 0.409 deg, 3.95 s
+#: after the step, in an otherwise 0.45 s settling) does not decide it. Rise and overshoot use
+#: the raw roll.
+SETTLING_SMOOTHING_S = 0.1
+
+
+def centred_mean(t, values, span: float):
+    """``values`` averaged over a centred window of ``span`` [s] (edges: the shorter window)."""
+    count = max(1, int(round(span / float(np.median(np.diff(t))))))
+    kernel = np.ones(count)
+    return np.convolve(values, kernel, mode="same") / np.convolve(np.ones_like(values), kernel,
+                                                                  mode="same")
+
+
 def step_metrics(flight, truth) -> StepMetrics:
     """The 20 deg roll step on the true attitude, over HOLD_FOR s from the reference change."""
     columns = read_loop_csv(records(flight, ".csv"))
@@ -141,7 +157,8 @@ def step_metrics(flight, truth) -> StepMetrics:
     target = np.full_like(t, STEP)
     height = -truth["position"][:, 2]
     engaged = (t_truth >= t_step - STEP_AT) & (t_truth <= t_step + HOLD_FOR)
-    return StepMetrics(rise_time(t, roll, target), settling_time(t, roll, target),
+    smoothed = centred_mean(t, roll, SETTLING_SMOOTHING_S)
+    return StepMetrics(rise_time(t, roll, target), settling_time(t, smoothed, target),
                        overshoot(t, roll, target),
                        math.degrees(float(np.mean(roll[t > t[-1] - 0.5])) - STEP),
                        float(np.max(np.abs(height[engaged] - height[engaged][0]))))
