@@ -34,6 +34,8 @@ import numpy as np
 
 from ni_mav.errors import ConfigError
 
+#: PARAM_VALUE carries float32: 0.1 reads back as 0.10000000149 [s].
+FLOAT32_SLACK = 1e-6
 #: The parameter that holds each autopilot's hold time, and its floor [s] (ArduCopter uses
 #: ``MAX(GUID_TIMEOUT, 0.1)``, ``mode_guided.cpp``; PX4 allows 0).
 HOLD_PARAMETER = {"px4": ("COM_OF_LOSS_T", 0.0), "ardupilot": ("GUID_TIMEOUT", 0.1)}
@@ -85,7 +87,7 @@ def plan_hold(autopilot: str, read: float | None, limit: float, policy: str,
     """
     name, floor = HOLD_PARAMETER[autopilot]
     effective = max(read, floor) if read is not None else math.inf
-    if effective <= limit:
+    if effective <= limit + FLOAT32_SLACK:
         return HoldPlan(name, read, None, effective,
                         f"{name} = {read:g} s: a dead companion's last set-point is held "
                         f"{effective:g} s at most (limit {limit:g} s)")

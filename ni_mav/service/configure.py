@@ -30,8 +30,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ni_mav.errors import ConfigError
 from ni_mav.service import engage as eng
 from ni_mav.service.ardupilot_thrust import ClimbRateLimits, ThrustSemantics, semantics_from_guid_options
-from ni_mav.service.autopilot_hold import (HOLD_PARAMETER, loss_action_warning, plan_hold,
-                                           px4_loss_action, rate_ceiling)
+from ni_mav.service.autopilot_hold import (FLOAT32_SLACK, HOLD_PARAMETER, loss_action_warning,
+                                           plan_hold, px4_loss_action, rate_ceiling)
 from ni_mav.service.flavour import Px4Flavour
 from ni_mav.service.parameters import read_parameter, write_parameter
 from ni_mav.service.refusal import RCL_EXCEPT_OFFBOARD
@@ -168,7 +168,8 @@ class Configurator:
         plan = plan_hold(self.profile.name, value, safety.max_autopilot_hold, safety.autopilot_hold,
                          self.config.source)
         if plan.write is None:
-            (log.info if plan.effective <= safety.max_autopilot_hold else log.warning)("%s", plan.message)
+            within = plan.effective <= safety.max_autopilot_hold + FLOAT32_SLACK
+            (log.info if within else log.warning)("%s", plan.message)
         else:
             log.warning("%s", plan.message)
             written = await write_parameter(self.link, self.vehicle.params, self.autopilot, name,

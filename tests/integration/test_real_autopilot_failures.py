@@ -235,7 +235,8 @@ def test_px4_reentering_offboard_by_itself_flies_the_closed_loop_law(tmp_path):
     columns = read_loop_csv(next((tmp_path / "restarted").glob("ni-mav-*.csv")))
     standby = (np.array(columns["state"]) == "STANDBY") & np.isfinite(columns["latency"])
     assert standby.sum() >= 10                # streamed briefly: PX4 switched, the poll saw it
-    assert np.all(np.abs(np.array(columns["torque_x"])[standby][-10:]) > 1e-4)  # the law, not 0
+    # The law's output, never the exact zero torque of the old open-loop safe set-point.
+    assert np.all(np.array(columns["torque_x"])[standby] != 0.0)
 
 
 # ------------------------------------------------------------------ 5. stream_before_s
@@ -274,26 +275,33 @@ def test_px4_v115_refuses_actuator_output_at_configure(tmp_path):
 
 # ------------------------------------------------------------------ 7. records on SIGKILL
 def test_sigkill_loses_at_most_the_flush_interval_of_records(tmp_path):
+    """What a SIGKILL loses is measured in messages, not wall time (a machine that paused the
+    service before the kill must not count as a loss): every message the SITL received from the
+    service must be in the service's .tlog, except those of the last flush interval."""
+    import re
+
     with running_sitl(truth_log=False) as vehicle:
         process = start_service(default_config_path(), vehicle.companion_url, tmp_path)
         try:
             wait_active(process)
             time.sleep(1.0)
-            killed = time.time()
             process.send_signal(signal.SIGKILL)
             process.wait(5)
         finally:
             if process.poll() is None:
                 process.kill()
+        time.sleep(0.2)
+    stopped = next(line for line in vehicle.output if line.startswith("stopped:"))
+    received = int(re.search(r"companion sent \d+ received (\d+)", stopped).group(1))
     log = mavutil.mavlink_connection(str(next(tmp_path.glob("ni-mav-*.tlog"))))
-    last = None
+    recorded = 0
     while (message := log.recv_match()) is not None:
-        last = message._timestamp
-    lost = killed - last
-    print(f"measured: last record {1000 * lost:.1f} ms before the SIGKILL")
-    # At most one flush interval plus a loop period and the kill's own scheduling (measured:
-    # see the closing note); a stall of the machine would show as a larger figure, not a loss.
-    assert lost <= FLUSH_INTERVAL_S + 0.03, lost
+        recorded += message.get_srcComponent() == DEFAULT.link.component_id
+    rate = DEFAULT.loop.rate_hz + 6.0       # set-points, plus HEARTBEAT 1 Hz and its 5 Hz poll
+    lost = (received - recorded) / rate
+    print(f"measured: {received - recorded} of {received} messages sent were not in the .tlog "
+          f"after the SIGKILL: {1000 * lost:.1f} ms of records")
+    assert lost <= FLUSH_INTERVAL_S + 2.0 / DEFAULT.loop.rate_hz, lost
 
 
 def test_px4_v115_rates_engages_and_warns_that_its_loss_action_descends(tmp_path, caplog):

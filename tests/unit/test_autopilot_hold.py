@@ -15,6 +15,8 @@ from ni_mav.service.autopilot_hold import (loss_action_warning, plan_hold, px4_l
 def test_a_short_hold_is_left_alone():
     plan = plan_hold("px4", 0.1, 0.1, "set")
     assert plan.write is None and plan.effective == 0.1 and "COM_OF_LOSS_T" in plan.message
+    float32 = 0.10000000149011612                  # 0.1 as it comes back in PARAM_VALUE
+    assert plan_hold("px4", float32, 0.1, "set").write is None
 
 
 def test_set_writes_the_limit_and_ardupilot_has_its_floor():
