@@ -47,14 +47,6 @@ POLL_S = 0.01
 RC_RATE_HZ = 5.0
 
 
-def px4_minor_version(flight_sw_version: int | None) -> int | None:
-    """PX4 ``flight_sw_version`` (major << 24 | minor << 16 | ...) as ``major * 100 + minor``
-    (113 for v1.13), or None when unknown."""
-    if not flight_sw_version:
-        return None
-    return ((flight_sw_version >> 24) & 0xFF) * 100 + ((flight_sw_version >> 16) & 0xFF)
-
-
 class Configurator:
     """Talks the autopilot into streaming what the service needs.
 
@@ -77,7 +69,8 @@ class Configurator:
         #: ArduPilot only: what SET_ATTITUDE_TARGET.thrust means, and the climb-rate limits.
         self.thrust_semantics: ThrustSemantics | None = None
         self.climb_limits = ClimbRateLimits()
-        #: The hold time the service assumes after configuring [s] and the rates-mode ceiling.
+        #: The hold time the service assumes after configuring [s] (logged) and the rates-mode
+        #: ceiling [rad/s] (None outside rates mode).
         self.hold_time = float("inf")
         self.rate_ceiling = None
         #: PX4 ``COM_RCL_EXCEPT`` (None: not read); for the refusal hint.
