@@ -94,8 +94,10 @@ def wait_active(process: subprocess.Popen, timeout: float = 40.0) -> list[str]:
 
 
 # ------------------------------------------------------------------ 1. ArduPilot rates SIGKILL
-@pytest.mark.parametrize("kill_after_step", [0.03, 0.12])
-def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, kill_after_step):
+@pytest.mark.parametrize("output_mode, kill_after_step", [
+    ("rates", 0.03), ("rates", 0.12), ("attitude", 0.12)])
+def test_ardupilot_companion_killed_mid_step_does_not_run_away(tmp_path, output_mode,
+                                                               kill_after_step):
     """Real ArduCopter flew the last rate-only set-point for GUID_TIMEOUT = 3 s and flipped
     (129 deg). The service sets GUID_TIMEOUT to [safety] max_autopilot_hold_s and clips the rates
     so one held that long turns the vehicle <= max_hold_excursion_deg. The excursion is how far
@@ -103,7 +105,7 @@ def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, k
     at the kill and the last reference): at most 15 deg; and the vehicle is level (within 3 deg)
     from GUID_TIMEOUT + 1 s on."""
     step_at = 2.0
-    config = config_file(tmp_path, "rates", script=[(0.0, 0.0), (step_at, 20.0)])
+    config = config_file(tmp_path, output_mode, script=[(0.0, 0.0), (step_at, 20.0)])
     with running_sitl(autopilot="ardupilot", truth_log=tmp_path / "truth.npz") as vehicle:
         process = start_service(config, vehicle.companion_url, tmp_path)
         try:
@@ -128,7 +130,8 @@ def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, k
     after = boot >= kill_boot_s
     low, high = min(0.0, at_kill, reference), max(0.0, at_kill, reference)
     outside = np.maximum(roll[after] - high, low - roll[after])
-    print(f"measured: killed {kill_after_step:g} s after the step, roll {at_kill:.1f} deg at the "
+    print(f"measured: {output_mode}, killed {kill_after_step:g} s after the step, roll "
+          f"{at_kill:.1f} deg at the "
           f"kill, peak {roll[after].max():.1f} deg, excursion {outside.max():.2f} deg")
     assert outside.max() <= 15.0, (at_kill, reference, roll[after].max(), roll[after].min())
     hold = 0.1                                            # GUID_TIMEOUT as the service set it
@@ -137,18 +140,20 @@ def test_ardupilot_rates_companion_killed_mid_step_does_not_run_away(tmp_path, k
 
 
 # ------------------------------------------------------------------ 2. ArduPilot hand-back
-@pytest.mark.parametrize("throttle, handoff, holds", [
-    (0.0, "auto", True),        # ArduPilot SITL's receiver, throttle low: auto -> BRAKE
-    (0.5, "auto", True),        # a pilot with the throttle centred: auto -> LOITER
-    (0.0, "ALT_HOLD", False),   # what real ArduCopter did: ALT_HOLD sinks at 2.5 m/s
+@pytest.mark.parametrize("receiver, throttle, handoff, holds", [
+    (1, 0.0, "auto", True),        # ArduPilot SITL's receiver, throttle low: auto -> BRAKE
+    (1, 0.5, "auto", True),        # a pilot with the throttle centred: auto -> LOITER
+    (0, 0.5, "auto", True),        # no receiver at all: auto -> BRAKE
+    (1, 0.0, "ALT_HOLD", False),   # what real ArduCopter did: ALT_HOLD sinks at 2.5 m/s
 ])
-def test_ardupilot_sigterm_hand_back_holds_height_without_a_pilot(tmp_path, throttle, handoff,
-                                                                  holds):
+def test_ardupilot_sigterm_hand_back_holds_height_without_a_pilot(tmp_path, receiver, throttle,
+                                                                  handoff, holds):
     mode = None if handoff == "auto" else ALT_HOLD
     config = DEFAULT.with_overrides(
         output=replace(DEFAULT.output, mode="rates"),
         safety=replace(DEFAULT.safety, ardupilot_handoff_mode=mode))
-    with running_sitl(autopilot="ardupilot", params={"SITL_RC_THROTTLE": throttle},
+    with running_sitl(autopilot="ardupilot",
+                      params={"SITL_RC_PRESENT": receiver, "SITL_RC_THROTTLE": throttle},
                       truth_log=tmp_path / "truth.npz") as vehicle:
         gcs = mavlink_client(vehicle.gcs_url)
         flight = fly(config, vehicle.companion_url, timeout=40, until=lambda s: engaged_for(s) > 2.0)
@@ -166,8 +171,9 @@ def test_ardupilot_sigterm_hand_back_holds_height_without_a_pilot(tmp_path, thro
     boot = truth["time_boot_ms"].ravel() / 1000.0
     window = (boot >= boot[handed]) & (boot <= boot[handed] + 5.0)
     change = np.abs(height[window] - height[handed]).max()
-    expected = {0.0: BRAKE, 0.5: 5}[throttle] if handoff == "auto" else ALT_HOLD
-    print(f"measured: throttle {throttle:g}, {handoff}: mode {modes[-1] if modes else None}, "
+    pilot = receiver and throttle == 0.5
+    expected = (5 if pilot else BRAKE) if handoff == "auto" else ALT_HOLD
+    print(f"measured: receiver {receiver}, throttle {throttle:g}, {handoff}: mode {modes[-1] if modes else None}, "
           f"height change over 5 s {change:.2f} m")
     assert modes and modes[-1] == expected
     if holds:
