@@ -303,19 +303,13 @@ class NiMavService:
             try:
                 self.profile = await self.configurator.wait_for_heartbeat()
             except ConfigError as exc:
-                log.error("%s", exc)
-                self.error = exc
-                self.request_stop(str(exc))
-                return
+                return self._refuse_to_fly(exc)
             self.machine.go(State.CONFIGURING, f"HEARTBEAT from {self.autopilot[0]}/{self.autopilot[1]} "
                                                f"({self.profile.name}, {self._mode_name()})")
         try:
             self.attitude_rate_hz = await self.configurator.configure()
         except ConfigError as exc:
-            log.error("%s", exc)
-            self.error = exc
-            self.request_stop(str(exc))
-            return
+            return self._refuse_to_fly(exc)
         if self.configurator.rate_ceiling is not None:
             self.encoder.max_rate = self.configurator.rate_ceiling
         if self.profile.name == "ardupilot":
@@ -327,6 +321,12 @@ class NiMavService:
         if not self._ready_sent:
             self._ready_sent = True
             self.notifier.ready(self.status_line())
+
+    def _refuse_to_fly(self, error: ConfigError) -> None:
+        """A configuration the vehicle cannot fly safely: say why and stop (``run`` exits 2)."""
+        log.error("%s", error)
+        self.error = error
+        self.request_stop(str(error))
 
     def _adapt_to_ardupilot(self) -> None:
         """ArduPilot: thrust per GUID_OPTIONS, ATC_RAT_*_P for rates, its SET_ATTITUDE_TARGET rules."""
