@@ -93,6 +93,19 @@ def wait_active(process: subprocess.Popen, timeout: float = 40.0) -> list[str]:
     return lines
 
 
+def kill_once_active(config: Path, connect: str, log_dir: Path, after: float) -> None:
+    """Start ``ni-mav run``, SIGKILL it ``after`` [s] past ACTIVE (no hand-back of any kind)."""
+    process = start_service(config, connect, log_dir)
+    try:
+        wait_active(process)
+        time.sleep(after)
+        process.send_signal(signal.SIGKILL)
+        process.wait(5)
+    finally:
+        if process.poll() is None:
+            process.kill()
+
+
 # ------------------------------------------------------------------ 1. ArduPilot rates SIGKILL
 @pytest.mark.parametrize("output_mode, kill_after_step", [
     ("rates", 0.03), ("rates", 0.12), ("attitude", 0.12)])
@@ -107,16 +120,8 @@ def test_ardupilot_companion_killed_mid_step_does_not_run_away(tmp_path, output_
     step_at = 2.0
     config = config_file(tmp_path, output_mode, script=[(0.0, 0.0), (step_at, 20.0)])
     with running_sitl(autopilot="ardupilot", truth_log=tmp_path / "truth.npz") as vehicle:
-        process = start_service(config, vehicle.companion_url, tmp_path)
-        try:
-            wait_active(process)
-            time.sleep(step_at + kill_after_step)
-            process.send_signal(signal.SIGKILL)
-            process.wait(5)
-            time.sleep(3.0)
-        finally:
-            if process.poll() is None:
-                process.kill()
+        kill_once_active(config, vehicle.companion_url, tmp_path, step_at + kill_after_step)
+        time.sleep(3.0)
     columns = read_loop_csv(next(tmp_path.glob("ni-mav-*.csv")))
     active = np.flatnonzero(np.array(columns["state"]) == "ACTIVE")
     last = active[-1]
@@ -209,15 +214,8 @@ def test_px4_reentering_offboard_by_itself_flies_the_closed_loop_law(tmp_path):
     pilot = DEFAULT.with_overrides(engage=replace(DEFAULT.engage, mode="pilot"))
     with running_sitl(params={"COM_RCL_EXCEPT": 4, "COM_OBL_ACT": 1},
                       faults=["torque_step@0=0.03,0,0"], truth_log=tmp_path / "truth.npz") as vehicle:
-        first = start_service(default_config_path(), vehicle.companion_url, tmp_path)
-        try:
-            wait_active(first)
-            time.sleep(1.0)
-            first.send_signal(signal.SIGKILL)         # dies in OFFBOARD: no hand-back
-            first.wait(5)
-        finally:
-            if first.poll() is None:
-                first.kill()
+        # the first service dies in OFFBOARD: no hand-back
+        kill_once_active(default_config_path(), vehicle.companion_url, tmp_path, 1.0)
         time.sleep(1.5)                       # the failsafe: PX4 in AUTO.LOITER, main OFFBOARD
         restarted = fly(pilot, vehicle.companion_url, timeout=20, log_dir=tmp_path / "restarted",
                         until=lambda s: engaged_for(s) > 2.0)
@@ -287,15 +285,7 @@ def test_sigkill_loses_at_most_the_flush_interval_of_records(tmp_path):
     import re
 
     with running_sitl(truth_log=False) as vehicle:
-        process = start_service(default_config_path(), vehicle.companion_url, tmp_path)
-        try:
-            wait_active(process)
-            time.sleep(1.0)
-            process.send_signal(signal.SIGKILL)
-            process.wait(5)
-        finally:
-            if process.poll() is None:
-                process.kill()
+        kill_once_active(default_config_path(), vehicle.companion_url, tmp_path, 1.0)
         time.sleep(0.2)
     stopped = next(line for line in vehicle.output if line.startswith("stopped:"))
     received = int(re.search(r"companion sent \d+ received (\d+)", stopped).group(1))
