@@ -12,9 +12,13 @@ Conventions
   speed is ``w_max sqrt(u_i)`` (an ESC with thrust linearisation, like PX4 ``THR_MDL_FAC`` = 1).
 * Normalised thrust (``controls[3]`` of ``SET_ACTUATOR_CONTROL_TARGET``) is the collective
   ``sum f_i / (4 f_max)`` in [0, 1].
-* **Normalised torque scale.** ``controls[0..2] = 1.0`` means the body torque
-  :attr:`Airframe.torque_scale` [N m]: the torque produced when the rotors on one side of the axis
-  run at full thrust and those on the other side at zero. It is defined here and nowhere else.
+* **Normalised torque.** ``controls[0..2]`` are the *autopilot's* units: its mixer table
+  (:mod:`ni_mav.mixer`, named by the file's ``mixer`` key) turns them into motor commands, and the
+  physical geometry turns those into body torque. :attr:`Airframe.control_effectiveness` is the
+  3x3 matrix from normalised torque to body torque [N m]; on PX4's quad_x one unit of roll is
+  1.41x the torque with one side of the frame at full thrust and the other off, one unit of yaw 2x.
+  On an asymmetric table (PX4's quad_w on a square frame) yaw also makes roll, and the matrix has
+  off-diagonal terms. It is defined here and nowhere else.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ni_mav.errors import ConfigError
+from ni_mav.mixer import MIXER_NAMES, Mixer, mixer_named
 
 _REQUIRED_KEYS = {
     "name": str,
@@ -43,7 +48,10 @@ _REQUIRED_KEYS = {
     "motor_time_constant_s": float,
     "drag_linear_N_per_mps": float,
     "drag_angular_Nm_per_radps": float,
+    "mixer": str,
 }
+#: Keys that may appear but are not required.
+_OPTIONAL_KEYS = {"mixer_table": list}
 
 
 @dataclass(frozen=True)
@@ -78,6 +86,8 @@ class Airframe:
         Translational drag [N/(m/s)].
     drag_angular : float
         Rotational drag [N m/(rad/s)].
+    mixer : Mixer
+        The autopilot's normalised mixing table (:mod:`ni_mav.mixer`).
     source : str
         Where the numbers came from (file path), for error messages.
     """
@@ -96,6 +106,7 @@ class Airframe:
     motor_time_constant: float
     drag_linear: float
     drag_angular: float
+    mixer: Mixer
     source: str = "<memory>"
 
     # ----------------------------------------------------------------- derived quantities
@@ -117,7 +128,7 @@ class Airframe:
     @property
     def hover_throttle(self) -> float:
         """Normalised collective thrust at hover, in [0, 1]."""
-        return self.hover_thrust / (4.0 * self.max_rotor_thrust)
+        return self.hover_thrust / self.thrust_per_unit
 
     @cached_property
     def effectiveness(self) -> np.ndarray:
@@ -138,49 +149,69 @@ class Airframe:
         return matrix
 
     @cached_property
-    def allocation_matrix(self) -> np.ndarray:
-        """``B^-1``: rotor thrusts [N] from ``[T, tau_x, tau_y, tau_z]`` (computed once)."""
-        inverse = np.linalg.inv(self.effectiveness)
+    def control_effectiveness(self) -> np.ndarray:
+        """Body torque [N m] per unit of normalised (roll, pitch, yaw) torque, 3x3.
+
+        ``tau = C @ controls[0..2]``: the mixer's motor commands times the full rotor thrust, through
+        the physical geometry (:attr:`effectiveness`). Diagonal for a mixer that matches the frame.
+        """
+        matrix = self.effectiveness[1:] @ (self.mixer.table[:, :3] * self.max_rotor_thrust)
+        matrix[np.abs(matrix) < 1e-12] = 0.0
+        matrix.flags.writeable = False
+        return matrix
+
+    @cached_property
+    def _inverse_control_effectiveness(self) -> np.ndarray:
+        inverse = np.linalg.inv(self.control_effectiveness)
         inverse.flags.writeable = False
         return inverse
 
     @property
     def torque_scale(self) -> np.ndarray:
-        """Body torque [N m] that ``controls[0..2] = 1.0`` stands for (roll, pitch, yaw).
+        """On-axis body torque [N m] of one unit of normalised torque (roll, pitch, yaw).
 
-        The torque with the rotors on the positive side of the axis at full thrust and the others
-        at zero: ``sum_i |B[axis, i]| f_max / 2``.
+        The diagonal of :attr:`control_effectiveness`; used for per-axis limits and reports.
         """
-        return 0.5 * np.abs(self.effectiveness[1:]).sum(axis=1) * self.max_rotor_thrust
+        return np.diag(self.control_effectiveness).copy()
+
+    @property
+    def thrust_per_unit(self) -> float:
+        """Collective thrust [N] of one unit of normalised thrust (all rotors at full command)."""
+        return float(self.mixer.table[:, 3].sum() * self.max_rotor_thrust)
 
     @property
     def hover_torque_authority(self) -> np.ndarray:
-        """Largest symmetric body torque [N m] available about each axis while hovering.
+        """Largest symmetric body torque [N m] the mixer can make about each axis while hovering.
 
-        Every rotor can move by ``min(f_hover, f_max - f_hover)`` either way without changing the
-        collective thrust; this is the torque that such a differential makes. Used as the default
-        torque limit of the controllers.
+        Each axis is driven alone from the hover command until the first motor reaches 0 or full;
+        the torque that makes is the authority. Used as the default torque limit of the controllers.
         """
-        f_hover = self.hover_thrust / 4.0
-        delta = min(f_hover, self.max_rotor_thrust - f_hover)
-        return np.abs(self.effectiveness[1:]).sum(axis=1) * delta
+        hover = self.hover_throttle * self.mixer.table[:, 3]
+        headroom = np.minimum(hover, 1.0 - hover)
+        authority = np.empty(3)
+        for axis in range(3):
+            column = np.abs(self.mixer.table[:, axis])
+            active = column > 1e-9
+            units = np.min(headroom[active] / column[active])
+            authority[axis] = units * self.control_effectiveness[axis, axis]
+        return authority
 
     # ----------------------------------------------------------------- conversions
     def normalise_torque(self, torque: np.ndarray) -> np.ndarray:
         """Body torque [N m] -> normalised torque (``controls[0..2]``), unclipped."""
-        return np.asarray(torque, dtype=float) / self.torque_scale
+        return np.asarray(torque, dtype=float) @ self._inverse_control_effectiveness.T
 
     def denormalise_torque(self, controls: np.ndarray) -> np.ndarray:
         """Normalised torque (``controls[0..2]``) -> body torque [N m]."""
-        return np.asarray(controls, dtype=float) * self.torque_scale
+        return np.asarray(controls, dtype=float) @ self.control_effectiveness.T
 
     def normalise_thrust(self, thrust: float) -> float:
         """Collective thrust [N] -> normalised thrust in [0, 1] (unclipped)."""
-        return float(thrust) / (4.0 * self.max_rotor_thrust)
+        return float(thrust) / self.thrust_per_unit
 
     def denormalise_thrust(self, throttle: float) -> float:
         """Normalised thrust -> collective thrust [N]."""
-        return float(throttle) * 4.0 * self.max_rotor_thrust
+        return float(throttle) * self.thrust_per_unit
 
     def rotor_thrusts_to_wrench(self, thrusts: np.ndarray) -> np.ndarray:
         """Rotor thrusts [N] -> ``[T, tau_x, tau_y, tau_z]`` [N, N m]."""
@@ -208,9 +239,9 @@ class Airframe:
     def allocate(self, thrust: float, torque: np.ndarray) -> np.ndarray:
         """Collective thrust and body torque -> four rotor thrusts within [0, f_max].
 
-        Saturation keeps roll/pitch authority first, like PX4's airmode-free allocator: the
-        roll/pitch differential is scaled down only if it alone exceeds the rotor range, then the
-        collective is shifted to make room for it, and yaw gets whatever headroom is left.
+        The request is expressed in the autopilot's normalised units and mixed by its table
+        (:meth:`ni_mav.mixer.Mixer.motor_commands`: roll/pitch first, then the collective shifts,
+        yaw gets the headroom left), so a wrong table shows up as a wrong torque.
 
         Parameters
         ----------
@@ -224,25 +255,12 @@ class Airframe:
         numpy.ndarray, shape (4,)
             Rotor thrusts [N], each in [0, f_max].
         """
-        b_inv = self.allocation_matrix
-        torque = np.asarray(torque, dtype=float)
-        f_max = self.max_rotor_thrust
-        f_collective = b_inv[:, 0] * thrust
-        f_rp = b_inv[:, 1:3] @ torque[:2]
-        f_yaw = b_inv[:, 3] * torque[2]
-
-        spread = f_rp.max() - f_rp.min()
-        if spread > f_max:
-            f_rp *= f_max / spread
-        base = _shift_into_range(f_collective + f_rp, 0.0, f_max)
-        return base + f_yaw * _headroom_scale(base, f_yaw, 0.0, f_max)
+        controls = np.append(self.normalise_torque(torque), self.normalise_thrust(thrust))
+        return self.max_rotor_thrust * self.mixer.motor_commands(controls)
 
     def allocate_normalised(self, controls: np.ndarray) -> np.ndarray:
         """``controls[0..3]`` (roll, pitch, yaw torque in -1..1, thrust 0..1) -> motor commands."""
-        controls = np.asarray(controls, dtype=float)
-        torque = self.denormalise_torque(controls[:3])
-        thrust = self.denormalise_thrust(controls[3])
-        return self.thrusts_to_motor_commands(self.allocate(thrust, torque))
+        return self.mixer.motor_commands(controls)
 
     # ----------------------------------------------------------------- loading
     @classmethod
@@ -269,7 +287,7 @@ class Airframe:
         """Build an airframe from a parsed airframe table (see :meth:`from_toml`)."""
         _check_airframe_keys(data, source)
         values = {key: data[key] for key in _REQUIRED_KEYS}
-        return cls(
+        airframe = cls(
             name=values["name"],
             mass=float(values["mass_kg"]),
             inertia=tuple(float(v) for v in values["inertia_kgm2"]),
@@ -284,35 +302,21 @@ class Airframe:
             motor_time_constant=float(values["motor_time_constant_s"]),
             drag_linear=float(values["drag_linear_N_per_mps"]),
             drag_angular=float(values["drag_angular_Nm_per_radps"]),
+            mixer=_parse_mixer(data, source),
             source=source,
         )
-
-
-def _shift_into_range(values: np.ndarray, low: float, high: float) -> np.ndarray:
-    """Shift all values by one common offset so that they fit in [low, high] where possible."""
-    if values.max() > high:
-        values = values - (values.max() - high)
-    if values.min() < low:
-        values = values + (low - values.min())
-    return np.clip(values, low, high)
-
-
-def _headroom_scale(base: np.ndarray, delta: np.ndarray, low: float, high: float) -> float:
-    """Largest ``k`` in [0, 1] such that ``base + k delta`` stays in [low, high]."""
-    scale = 1.0
-    for b, d in zip(base, delta):
-        if d > 0:
-            scale = min(scale, (high - b) / d)
-        elif d < 0:
-            scale = min(scale, (low - b) / d)
-    return max(0.0, scale)
+        if np.linalg.cond(airframe.control_effectiveness) > 1e6:
+            raise ConfigError(source, "mixer", data["mixer"],
+                              "a mixer that can make roll, pitch and yaw torque independently on "
+                              "this rotor geometry (its control effectiveness is singular)")
+        return airframe
 
 
 def _check_airframe_keys(data: dict, source: str) -> None:
-    unknown = sorted(set(data) - set(_REQUIRED_KEYS))
+    unknown = sorted(set(data) - set(_REQUIRED_KEYS) - set(_OPTIONAL_KEYS))
     if unknown:
         raise ConfigError(source, unknown[0], data[unknown[0]],
-                          f"one of the airframe keys {sorted(_REQUIRED_KEYS)}")
+                          f"one of the airframe keys {sorted({**_REQUIRED_KEYS, **_OPTIONAL_KEYS})}")
     for key, kind in _REQUIRED_KEYS.items():
         if key not in data:
             raise ConfigError(source, key, "<missing>", f"a {kind.__name__} (required)")
@@ -323,6 +327,8 @@ def _check_airframe_keys(data: dict, source: str) -> None:
             raise ConfigError(source, key, value, "a finite, non-negative number")
         if kind is list and not isinstance(value, list):
             raise ConfigError(source, key, value, "a list")
+        if kind is str and not isinstance(value, str):
+            raise ConfigError(source, key, value, "a string")
     _check_vector(data, "inertia_kgm2", 3, source, positive=True)
     if len(data["rotor_positions_m"]) != 4 or any(len(p) != 2 for p in data["rotor_positions_m"]):
         raise ConfigError(source, "rotor_positions_m", data["rotor_positions_m"],
@@ -347,3 +353,27 @@ def _check_vector(data: dict, key: str, length: int, source: str, positive: bool
         ok = all(v > 0 for v in value)
     if not ok:
         raise ConfigError(source, key, value, f"{length} finite{' positive' if positive else ''} numbers")
+
+
+def _parse_mixer(data: dict, source: str) -> Mixer:
+    """The file's ``mixer`` (a name from :data:`ni_mav.mixer.MIXER_NAMES`, or ``"table"``)."""
+    name = data["mixer"]
+    if name not in MIXER_NAMES:
+        raise ConfigError(source, "mixer", name,
+                          f"one of {list(MIXER_NAMES)} (the autopilot's mixer: PX4 v1.13 'set "
+                          "MIXER', ArduPilot FRAME_TYPE, or 'table' with mixer_table)")
+    if name != "table":
+        if "mixer_table" in data:
+            raise ConfigError(source, "mixer_table", data["mixer_table"],
+                              "absent unless mixer = \"table\"")
+        return mixer_named(name)
+    rows = data.get("mixer_table")
+    ok = (isinstance(rows, list) and len(rows) == 4
+          and all(isinstance(row, list) and len(row) == 4 for row in rows)
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+                  for row in rows for v in row))
+    if not ok:
+        raise ConfigError(source, "mixer_table", rows if rows is not None else "<missing>",
+                          "four rows [roll, pitch, yaw, thrust] of finite numbers: the motor "
+                          "command per unit of each normalised input, in the autopilot's motor order")
+    return Mixer("table", np.array(rows, dtype=float))

@@ -92,15 +92,45 @@ def test_roll_pitch_scaled_only_when_they_alone_exceed_the_rotor_range(f450):
 
 
 # ------------------------------------------------------------------------------------ scales
-def test_torque_scale_is_one_side_full_the_other_off(f450):
-    for axis in range(3):
+def test_torque_scale_is_px4_quad_x_units(f450):
+    """PX4's quad_x unit is sqrt(2) x (roll, pitch) and 2 x (yaw) the torque with the rotors on
+    one side of the axis at full thrust and the others off (issue: real PX4 v1.13 and v1.15)."""
+    for axis, factor in zip(range(3), (math.sqrt(2.0), math.sqrt(2.0), 2.0)):
         row = f450.effectiveness[axis + 1]
         rotors = np.where(row > 0, f450.max_rotor_thrust, 0.0)
-        torque = f450.rotor_thrusts_to_wrench(rotors)[axis + 1]
-        assert f450.torque_scale[axis] == pytest.approx(torque, rel=1e-12)
+        one_side_full = f450.rotor_thrusts_to_wrench(rotors)[axis + 1]
+        assert f450.torque_scale[axis] == pytest.approx(factor * one_side_full, rel=1e-6)
     np.testing.assert_allclose(f450.denormalise_torque(f450.normalise_torque([0.3, -0.2, 0.1])),
                                [0.3, -0.2, 0.1])
     np.testing.assert_allclose(f450.normalise_torque(f450.torque_scale), [1.0, 1.0, 1.0])
+
+
+def test_unit_roll_command_drives_the_motors_by_the_quad_x_table(f450):
+    hover = f450.hover_throttle
+    commands = f450.allocate_normalised([0.1, 0.0, 0.0, hover])
+    np.testing.assert_allclose(commands, hover + 0.1 * np.array([-0.707107, 0.707107, 0.707107,
+                                                                  -0.707107]), atol=1e-6)
+
+
+def test_iris_on_the_quad_w_mixer_couples_yaw_into_roll():
+    """jMAVSim's square iris flown by PX4's quad_w table: 0.99/1.41/1.77 x the one-side-full
+    torque, and 0.219 N m of roll per unit of yaw; the service's conversion undoes the coupling."""
+    iris = Airframe.from_toml(F450_PATH.parent / "iris.toml")
+    effectiveness = iris.control_effectiveness
+    one_side_full = 0.5 * np.abs(iris.effectiveness[1:]).sum(axis=1) * iris.max_rotor_thrust
+    np.testing.assert_allclose(np.diag(effectiveness) / one_side_full, [0.9908, 1.4142, 1.7653],
+                               atol=1e-4)
+    assert effectiveness[0, 2] == pytest.approx(0.2191, abs=1e-4)
+    pure_yaw = np.array([0.0, 0.0, 0.05])
+    wrench = iris.rotor_thrusts_to_wrench(iris.allocate(iris.hover_thrust, pure_yaw))
+    np.testing.assert_allclose(wrench[1:], pure_yaw, atol=1e-12)
+    np.testing.assert_allclose(iris.hover_torque_authority[:2], [0.9153, 0.9153], atol=1e-4)
+
+
+def test_ardupilot_quad_plus_unit_is_one_side_full():
+    quad = Airframe.from_toml(F450_PATH.parent / "ardupilot-quad.toml")
+    np.testing.assert_allclose(quad.torque_scale[:2], [18.859 * 0.35] * 2, rtol=1e-9)
+    assert quad.hover_throttle == pytest.approx(3.0 * 9.80665 / (4 * 18.859), rel=1e-9)
 
 
 def test_hover_throttle_balances_gravity(f450):
@@ -174,6 +204,8 @@ def test_airframe_file_with_bad_toml(tmp_path):
     ("rotor_speed_min_radps", 2000.0, "less than rotor_speed_max_radps"),
     ("motor_time_constant_s", 0.0, "positive"),
     ("thrust_coeff_N_per_rad2s2", math.nan, "finite"),
+    ("mixer", "quad_q", "one of ['quad_x', 'quad_w'"),
+    ("mixer_table", [[0.5, 0.5, 0.5, 1.0]] * 4, "absent unless mixer"),
 ])
 def test_bad_airframe_values_name_key_value_and_allowed(key, value, allowed):
     data = raw_f450()
@@ -192,3 +224,30 @@ def test_missing_airframe_key_is_named():
     with pytest.raises(ConfigError) as caught:
         Airframe.from_mapping(data, source="x.toml")
     assert caught.value.key == "motor_time_constant_s" and caught.value.value == "<missing>"
+
+
+def test_a_table_mixer_that_cannot_make_yaw_is_refused():
+    data = raw_f450()
+    data["mixer"] = "table"
+    data["mixer_table"] = [[-0.7, 0.7, 0.0, 1.0], [0.7, -0.7, 0.0, 1.0],
+                           [0.7, 0.7, 0.0, 1.0], [-0.7, -0.7, 0.0, 1.0]]
+    with pytest.raises(ConfigError) as caught:
+        Airframe.from_mapping(data, source="x.toml")
+    assert caught.value.key == "mixer" and "singular" in caught.value.allowed
+
+
+def test_an_explicit_table_equal_to_quad_x_gives_the_same_airframe(f450):
+    data = raw_f450()
+    data["mixer"] = "table"
+    data["mixer_table"] = f450.mixer.table.tolist()
+    same = Airframe.from_mapping(data, source="x.toml")
+    np.testing.assert_allclose(same.control_effectiveness, f450.control_effectiveness)
+
+
+def test_a_table_mixer_without_its_table_names_mixer_table():
+    data = raw_f450()
+    data["mixer"] = "table"
+    with pytest.raises(ConfigError) as caught:
+        Airframe.from_mapping(data, source="x.toml")
+    assert caught.value.key == "mixer_table" and caught.value.value == "<missing>"
+    assert "four rows [roll, pitch, yaw, thrust]" in caught.value.allowed
