@@ -312,6 +312,21 @@ class Airframe:
         return airframe
 
 
+def as_control_effectiveness(value) -> np.ndarray:
+    """A 3x3 control effectiveness [N m per unit normalised torque] from a matrix or a diagonal.
+
+    Accepts :attr:`Airframe.control_effectiveness` (3x3) or per-axis scales (3,), so pure control
+    code can take either.
+    """
+    matrix = np.asarray(value, dtype=float)
+    if matrix.shape == (3,):
+        matrix = np.diag(matrix)
+    if matrix.shape != (3, 3) or not np.all(np.isfinite(matrix)):
+        raise ValueError(f"control effectiveness must be 3 scales or a finite 3x3 matrix, "
+                         f"got {value!r}")
+    return matrix
+
+
 def _check_airframe_keys(data: dict, source: str) -> None:
     unknown = sorted(set(data) - set(_REQUIRED_KEYS) - set(_OPTIONAL_KEYS))
     if unknown:

@@ -8,7 +8,8 @@ benchmarks, tuning and Monte Carlo work. One controller sample ``k`` (period ``T
                                                a stalled stream repeats the last estimate
     torque_k  = controller.update(estimate, reference(t_k))          NI law: never a gyro
               | controller.update(estimate, reference(t_k), gyro)    baselines with uses_gyro
-    controls  = clip(torque / torque_scale, -1, 1), thrust = m g / (cos roll cos pitch)
+    controls  = clip(C^-1 torque, -1, 1), thrust = m g / (cos roll cos pitch)   (C: the mixer's
+                                               control effectiveness, Airframe)
     applied   = controls of sample k - compute_delay_samples        (the service's compute delay)
     motors    = airframe.allocate_normalised(applied)                held (ZOH) over [t_k, t_k+1)
     plant.step(...) n_sub times with dt = T / n_sub, fault torque disturbance added
@@ -39,7 +40,7 @@ from typing import Callable
 
 import numpy as np
 
-from ni_mav.airframe import Airframe
+from ni_mav.airframe import Airframe, as_control_effectiveness
 from ni_mav.bench import metrics
 from ni_mav.control.angles import wrap_pi
 from sitl.faults import FaultSchedule
@@ -269,7 +270,8 @@ def _recovery_time(t: np.ndarray, error: np.ndarray, steady: float, peak: float,
 class RateSetpointAdapter:
     """The NI law flying through an autopilot rate loop (``output.mode = "rates"``).
 
-    ``omega_sp = clip((tau_NI / torque_scale) / rate_loop_p, +-max_rate)``: the body-rate
+    ``omega_sp = clip((C^-1 tau_NI) / rate_loop_p, +-max_rate)`` (``C`` the airframe's control
+    effectiveness): the body-rate
     set-point for which the autopilot's rate P term asks for the NI torque at zero rate
     (the service's rates encoder). The NI law itself still sees attitude only; the emulated
     autopilot rate loop (``rate_control``, e.g. PX4's
@@ -280,8 +282,8 @@ class RateSetpointAdapter:
     ----------
     ni_controller : NIAttitudeController
         The attitude law; ``update(attitude, reference)`` only.
-    torque_scale : array_like, shape (3,)
-        ``Airframe.torque_scale`` [N m per unit normalised torque].
+    torque_scale : array_like, shape (3,) or (3, 3)
+        ``Airframe.control_effectiveness`` [N m per unit normalised torque], or its diagonal.
     rate_loop_p : array_like, shape (3,)
         The autopilot's rate-loop P [normalised torque per rad/s].
     max_rate : array_like, shape (3,)
@@ -296,7 +298,7 @@ class RateSetpointAdapter:
 
     def __init__(self, ni_controller, torque_scale, rate_loop_p, max_rate, rate_control) -> None:
         self.ni = ni_controller
-        self.torque_scale = np.asarray(torque_scale, dtype=float)
+        self.torque_to_controls = np.linalg.inv(as_control_effectiveness(torque_scale))
         self.rate_loop_p = np.broadcast_to(np.asarray(rate_loop_p, dtype=float), (3,)).copy()
         self.max_rate = np.broadcast_to(np.asarray(max_rate, dtype=float), (3,)).copy()
         self.rate_control = rate_control
@@ -312,12 +314,13 @@ class RateSetpointAdapter:
         from ni_mav.control.px4_cascade import RateControl
 
         rate_control = RateControl(rate_loop_hz, gain_p=rate_loop_p, **rate_gains)
-        return cls(ni_controller, airframe.torque_scale, rate_loop_p, max_rate, rate_control)
+        return cls(ni_controller, airframe.control_effectiveness, rate_loop_p, max_rate,
+                   rate_control)
 
     def update(self, attitude, reference) -> np.ndarray:
         """NI torque -> body-rate set-point [rad/s]."""
         self.last_torque = self.ni.update(attitude, reference)
-        normalised = self.last_torque / self.torque_scale
+        normalised = self.torque_to_controls @ self.last_torque
         return np.clip(normalised / self.rate_loop_p, -self.max_rate, self.max_rate)
 
     def reset(self) -> None:
@@ -496,6 +499,8 @@ class _ClosedLoop:
         self.inner_every = self._inner_loop_divider() if self.is_rates else 0
         self.effectiveness_torque = airframe.effectiveness[1:] * airframe.max_rotor_thrust
         self.torque_scale = airframe.torque_scale            # properties recompute: cache them
+        self.effectiveness = airframe.control_effectiveness
+        self.torque_to_controls = np.linalg.inv(self.effectiveness)
         self.hover_throttle = airframe.hover_throttle
         self.torque_limit = self._path_torque_limit()
         hold = np.append(np.zeros(3), self._collective(np.asarray(scenario.initial_euler)))
@@ -597,7 +602,7 @@ class _ClosedLoop:
         thrust = self._collective(estimate)
         if self.is_rates:
             return np.append(command, thrust)
-        return np.append(np.clip(command / self.torque_scale, -1.0, 1.0), thrust)
+        return np.append(np.clip(self.torque_to_controls @ command, -1.0, 1.0), thrust)
 
     def _collective(self, estimate: np.ndarray) -> float:
         if self.thrust != "hover":
@@ -629,7 +634,7 @@ class _ClosedLoop:
     def _mix(self, controls: np.ndarray, k, out) -> np.ndarray:
         motors = self.airframe.allocate_normalised(controls)
         if k is not None:
-            requested = controls[:3] * self.torque_scale
+            requested = self.effectiveness @ controls[:3]
             realised = self.effectiveness_torque @ motors
             limit = self.torque_limit * (1.0 - 1e-9)
             out["torque_applied"][k] = realised

@@ -191,7 +191,7 @@ def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
         return RateSetpointAdapter.px4(ni, config.airframe, rate_loop_p=config.output.rate_loop_p,
                                        max_rate=config.output.max_rate,
                                        rate_loop_hz=physics_rate_hz)
-    return make_controller(_BASELINE_NAMES[name], ni, config.airframe.torque_scale)
+    return make_controller(_BASELINE_NAMES[name], ni, config.airframe.control_effectiveness)
 
 
 def build_plant(kind: str, airframe, plant_settings, scenario):

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ni_mav.airframe import as_control_effectiveness
+
 from ni_mav.control.angles import (
     euler_to_quaternion,
     quaternion_conjugate,
@@ -362,9 +364,9 @@ class ArduPilotCascade:
     ----------
     rate_hz : float
         Rate of both loops [Hz] (ArduCopter runs them at 400 Hz).
-    torque_scale : array_like, shape (3,)
-        Body torque [N m] per unit normalised torque (the mixer's roll/pitch/yaw input);
-        :attr:`ni_mav.airframe.Airframe.torque_scale`.
+    torque_scale : array_like, shape (3,) or (3, 3)
+        Body torque [N m] per unit normalised torque (the mixer's roll/pitch/yaw input): per-axis
+        scales or :attr:`ni_mav.airframe.Airframe.control_effectiveness`.
     torque_limit : float or array_like, shape (3,), optional
         Symmetric body-torque limit [N m]; normalised limit ``min(1, torque_limit/torque_scale)``.
     angle_p, accel_max_cdss, rate_max_dps, use_sqrt_controller
@@ -382,7 +384,8 @@ class ArduPilotCascade:
                  filter_target_hz=ARDUPILOT_FILTER_TARGET_HZ,
                  filter_error_hz=ARDUPILOT_FILTER_ERROR_HZ,
                  filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ) -> None:
-        self.torque_scale = as_vector3(torque_scale, "torque_scale", positive=True)
+        self.effectiveness = as_control_effectiveness(torque_scale)
+        self.torque_scale = as_vector3(np.diag(self.effectiveness), "torque_scale", positive=True)
         self.torque_limit = (None if torque_limit is None
                              else as_vector3(torque_limit, "torque_limit", positive=True))
         output_limit = (np.ones(3) if self.torque_limit is None
@@ -401,8 +404,8 @@ class ArduPilotCascade:
     @classmethod
     def from_airframe(cls, airframe, rate_hz: float, torque_limit=None,
                       **gains) -> "ArduPilotCascade":
-        """Build with ``airframe.torque_scale``."""
-        return cls(rate_hz, airframe.torque_scale, torque_limit=torque_limit, **gains)
+        """Build with ``airframe.control_effectiveness``."""
+        return cls(rate_hz, airframe.control_effectiveness, torque_limit=torque_limit, **gains)
 
     def reset(self) -> None:
         """Clear the rate integrators and filters."""
@@ -426,7 +429,7 @@ class ArduPilotCascade:
         """The rate loop alone (body-rate targets [rad/s]) -> body torque [N m]."""
         gyro = require_gyro(gyro)
         self._rate_target = np.asarray(rate_target, dtype=float).copy()
-        self._torque = self.rate_control.update(self._rate_target, gyro) * self.torque_scale
+        self._torque = self.effectiveness @ self.rate_control.update(self._rate_target, gyro)
         self._updates += 1
         return self._torque.copy()
 

@@ -106,8 +106,9 @@ def make_controller(name: str, ni: NIAttitudeController, torque_scale=None):
         One of :data:`CONTROLLER_NAMES`.
     ni : NIAttitudeController
         The NI law being benchmarked.
-    torque_scale : array_like, shape (3,), optional
-        N m per unit normalised torque (``Airframe.torque_scale``); required for the cascades.
+    torque_scale : array_like, shape (3,) or (3, 3), optional
+        N m per unit normalised torque (``Airframe.control_effectiveness`` or its diagonal);
+        required for the cascades.
     """
     if name == "ni":
         return NIAdapter(ni)

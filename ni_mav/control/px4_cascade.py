@@ -24,6 +24,8 @@ baseline, never part of the NI path.
 from __future__ import annotations
 
 import numpy as np
+
+from ni_mav.airframe import as_control_effectiveness
 from scipy.signal import butter
 
 from ni_mav.control.angles import (
@@ -289,9 +291,9 @@ class Px4Cascade:
     rate_hz : float
         Rate at which both loops run [Hz] (PX4 runs them at the gyro rate; the offline harness
         and the SITL run them at the service rate).
-    torque_scale : array_like, shape (3,)
-        Body torque [N m] that normalised torque 1.0 stands for; the SITL passes
-        :attr:`ni_mav.airframe.Airframe.torque_scale`.
+    torque_scale : array_like, shape (3,) or (3, 3)
+        Body torque [N m] per unit normalised torque: per-axis scales or the whole
+        :attr:`ni_mav.airframe.Airframe.control_effectiveness` (the SITL passes the matrix).
     torque_limit : float or array_like, shape (3,), optional
         Symmetric body-torque limit [N m]; the rate loop's normalised output limit becomes
         ``min(1, torque_limit / torque_scale)``. ``None``: the allocator range (1.0).
@@ -308,7 +310,8 @@ class Px4Cascade:
                  rate_limit_dps=PX4_RATE_MAX_DPS, rate_p=PX4_RATE_P, rate_i=PX4_RATE_I,
                  rate_d=PX4_RATE_D, integrator_limit=PX4_INTEGRATOR_LIMIT,
                  dgyro_cutoff_hz: float | None = PX4_DGYRO_CUTOFF_HZ) -> None:
-        self.torque_scale = as_vector3(torque_scale, "torque_scale", positive=True)
+        self.effectiveness = as_control_effectiveness(torque_scale)
+        self.torque_scale = as_vector3(np.diag(self.effectiveness), "torque_scale", positive=True)
         self.torque_limit = (None if torque_limit is None
                              else as_vector3(torque_limit, "torque_limit", positive=True))
         output_limit = (np.ones(3) if self.torque_limit is None
@@ -324,8 +327,8 @@ class Px4Cascade:
 
     @classmethod
     def from_airframe(cls, airframe, rate_hz: float, torque_limit=None, **gains) -> "Px4Cascade":
-        """Build with ``airframe.torque_scale`` (and optionally its hover torque authority)."""
-        return cls(rate_hz, airframe.torque_scale, torque_limit=torque_limit, **gains)
+        """Build with ``airframe.control_effectiveness`` (and optionally its torque authority)."""
+        return cls(rate_hz, airframe.control_effectiveness, torque_limit=torque_limit, **gains)
 
     def reset(self) -> None:
         """Clear the rate integrator and D-term filter."""
@@ -349,7 +352,7 @@ class Px4Cascade:
         gyro = require_gyro(gyro)
         self._rate_setpoint = np.asarray(rate_setpoint, dtype=float).copy()
         normalised = self.rate_control.update(self._rate_setpoint, gyro, landed)
-        self._torque = normalised * self.torque_scale
+        self._torque = self.effectiveness @ normalised
         self._updates += 1
         return self._torque.copy()
 

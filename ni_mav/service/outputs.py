@@ -1,10 +1,11 @@
 """Output encoders: the NI torque (or a safe set-point) as the MAVLink message of ``[output] mode``.
 
-* ``actuator`` - ``SET_ACTUATOR_CONTROL_TARGET`` group 0: ``controls[0..2]`` = body torque /
-  :attr:`ni_mav.airframe.Airframe.torque_scale` clipped to [-1, 1], ``controls[3]`` = thrust in
+* ``actuator`` - ``SET_ACTUATOR_CONTROL_TARGET`` group 0: ``controls[0..2]`` = body torque in
+  the autopilot's normalised units (:attr:`ni_mav.airframe.Airframe.control_effectiveness`, from
+  the airframe's ``mixer``) clipped to [-1, 1], ``controls[3]`` = thrust in
   [0, 1], ``controls[4..7]`` = 0. The NI law closes the whole attitude loop.
 * ``rates``    - ``SET_ATTITUDE_TARGET`` body rates (``type_mask`` 128, attitude ignored):
-  ``(torque / torque_scale) / rate_loop_p`` clipped to +-``max_rate``. The autopilot's rate loop
+  ``(normalised torque) / rate_loop_p`` clipped to +-``max_rate``. The autopilot's rate loop
   turns them back into torque *with its own gyro*: the NI law stays velocity-free, but the
   vehicle's loop as a whole is not.
 * ``attitude`` - ``SET_ATTITUDE_TARGET`` with the reference quaternion and thrust (``type_mask`` 7,
@@ -26,6 +27,7 @@ from typing import Callable
 
 import numpy as np
 
+from ni_mav.airframe import as_control_effectiveness
 from ni_mav.control.angles import euler_to_quaternion
 
 ACTUATOR_GROUP = 0
@@ -35,21 +37,30 @@ IGNORE_ATTITUDE = 128
 IDENTITY_QUATERNION = (1.0, 0.0, 0.0, 0.0)
 
 
-def actuator_controls(torque, thrust: float, torque_scale) -> np.ndarray:
+def normalised_torque(torque, effectiveness) -> np.ndarray:
+    """Body torque [N m] -> the autopilot's normalised torque, ``C^-1 tau`` (unclipped).
+
+    ``effectiveness`` is :attr:`ni_mav.airframe.Airframe.control_effectiveness` (3x3) or its
+    diagonal (3,).
+    """
+    return np.linalg.solve(as_control_effectiveness(effectiveness), np.asarray(torque, dtype=float))
+
+
+def actuator_controls(torque, thrust: float, effectiveness) -> np.ndarray:
     """``controls[0..7]`` of SET_ACTUATOR_CONTROL_TARGET from body torque [N m] and thrust [0..1]."""
     controls = np.zeros(8)
-    controls[:3] = np.clip(np.asarray(torque, dtype=float) / torque_scale, -1.0, 1.0)
+    controls[:3] = np.clip(normalised_torque(torque, effectiveness), -1.0, 1.0)
     controls[3] = np.clip(thrust, 0.0, 1.0)
     return controls
 
 
-def body_rates(torque, torque_scale, rate_p, max_rate) -> np.ndarray:
-    """Body-rate set-points [rad/s]: ``(torque / torque_scale) / rate_p`` clipped to ``max_rate``.
+def body_rates(torque, effectiveness, rate_p, max_rate) -> np.ndarray:
+    """Body-rate set-points [rad/s]: ``(C^-1 torque) / rate_p`` clipped to ``max_rate``.
 
     ``rate_p`` is the autopilot's rate-loop P gain [normalised torque per rad/s]; a rate loop
     ``u = P (rate_sp - rate)`` then starts out with the normalised torque the NI law asked for.
     """
-    rates = np.asarray(torque, dtype=float) / torque_scale / np.asarray(rate_p, dtype=float)
+    rates = normalised_torque(torque, effectiveness) / np.asarray(rate_p, dtype=float)
     return np.clip(rates, -np.asarray(max_rate), np.asarray(max_rate))
 
 
@@ -80,7 +91,7 @@ class OutputEncoder:
         if mode not in ("actuator", "rates", "attitude"):
             raise ValueError(f"unknown output mode {mode!r}")
         self.mode = mode
-        self.torque_scale = airframe.torque_scale
+        self.effectiveness = airframe.control_effectiveness
         self.hover = float(airframe.hover_throttle)
         self.rate_p = np.asarray(output.rate_loop_p, dtype=float)
         self.max_rate = np.asarray(output.max_rate, dtype=float)
@@ -119,10 +130,10 @@ class OutputEncoder:
             self.substituted += 1
             return self.safe(yaw)
         if self.mode == "actuator":
-            controls = actuator_controls(torque, thrust, self.torque_scale)
+            controls = actuator_controls(torque, thrust, self.effectiveness)
             message = self._actuator(controls)
         elif self.mode == "rates":
-            rates = body_rates(torque, self.torque_scale, self.rate_p, self.max_rate)
+            rates = body_rates(torque, self.effectiveness, self.rate_p, self.max_rate)
             message = self._attitude_target(IDENTITY_QUATERNION, rates, thrust, IGNORE_ATTITUDE)
         else:
             message = self._attitude_target(euler_to_quaternion(reference), (0.0, 0.0, 0.0), thrust,
@@ -135,7 +146,7 @@ class OutputEncoder:
     def safe(self, yaw: float):
         """The mode's safe set-point: zero torque / zero rates / level at ``yaw``; hover thrust."""
         if self.mode == "actuator":
-            return self._actuator(actuator_controls((0.0, 0.0, 0.0), self.hover, self.torque_scale))
+            return self._actuator(actuator_controls((0.0, 0.0, 0.0), self.hover, self.effectiveness))
         if self.mode == "rates":
             return self._attitude_target(IDENTITY_QUATERNION, (0.0, 0.0, 0.0), self.hover,
                                          IGNORE_ATTITUDE)
