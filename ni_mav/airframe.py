@@ -23,6 +23,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from dataclasses import dataclass
 from functools import cached_property
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ni_mav.errors import ConfigError
-from ni_mav.mixer import MIXER_NAMES, Mixer, mixer_named
+from ni_mav.mixer import FRAME_NAMES, Mixer, ardupilot_mixer, px4_mixer
 
 _REQUIRED_KEYS = {
     "name": str,
@@ -86,10 +87,17 @@ class Airframe:
         Translational drag [N/(m/s)].
     drag_angular : float
         Rotational drag [N m/(rad/s)].
+    frame : str
+        The file's ``mixer``: ``quad_x``, ``quad_w``, ``quad_plus`` or ``table``.
     mixer : Mixer
-        The autopilot's normalised mixing table (:mod:`ni_mav.mixer`).
+        The normalised mixing table in use (:mod:`ni_mav.mixer`): PX4 v1.13's for the frame as
+        loaded; :meth:`for_autopilot` gives the airframe with another autopilot's table.
     source : str
         Where the numbers came from (file path), for error messages.
+    measured_hover_throttle : float, optional
+        The vehicle's own hover-throttle estimate (PX4 ``MPC_THR_HOVER``, ArduPilot
+        ``MOT_THST_HOVER``): when set, normalised thrust is scaled so that ``m g`` maps to it
+        (:meth:`with_hover_throttle`).
     """
 
     name: str
@@ -106,8 +114,10 @@ class Airframe:
     motor_time_constant: float
     drag_linear: float
     drag_angular: float
+    frame: str
     mixer: Mixer
     source: str = "<memory>"
+    measured_hover_throttle: float | None = None
 
     # ----------------------------------------------------------------- derived quantities
     @property
@@ -127,7 +137,7 @@ class Airframe:
 
     @property
     def hover_throttle(self) -> float:
-        """Normalised collective thrust at hover, in [0, 1]."""
+        """Normalised collective thrust at hover, in [0, 1] (the vehicle's, once measured)."""
         return self.hover_thrust / self.thrust_per_unit
 
     @cached_property
@@ -176,8 +186,26 @@ class Airframe:
 
     @property
     def thrust_per_unit(self) -> float:
-        """Collective thrust [N] of one unit of normalised thrust (all rotors at full command)."""
+        """Collective thrust [N] of one unit of normalised thrust.
+
+        From the rotors (all at full command) or, once the vehicle's hover throttle is known,
+        ``m g / hover throttle``: what the vehicle's thrust really is per unit, mass errors and
+        weaker motors included.
+        """
+        if self.measured_hover_throttle is not None:
+            return self.hover_thrust / self.measured_hover_throttle
         return float(self.mixer.table[:, 3].sum() * self.max_rotor_thrust)
+
+    @property
+    def model_hover_throttle(self) -> float:
+        """The hover throttle the file's mass and rotors predict (ignores the measured one)."""
+        return self.hover_thrust / float(self.mixer.table[:, 3].sum() * self.max_rotor_thrust)
+
+    def with_hover_throttle(self, value: float) -> "Airframe":
+        """This airframe with the vehicle's hover throttle (0 < value < 1) for its thrust scale."""
+        if not (0.0 < float(value) < 1.0):
+            raise ValueError(f"hover throttle must be in (0, 1), got {value!r}")
+        return dataclasses.replace(self, measured_hover_throttle=float(value))
 
     @property
     def hover_torque_authority(self) -> np.ndarray:
@@ -262,6 +290,34 @@ class Airframe:
         """``controls[0..3]`` (roll, pitch, yaw torque in -1..1, thrust 0..1) -> motor commands."""
         return self.mixer.motor_commands(controls)
 
+    # ----------------------------------------------------------------- autopilots
+    def for_autopilot(self, autopilot: str, allocator: Mixer | None = None) -> "Airframe":
+        """This airframe with the table ``autopilot`` uses for its frame.
+
+        Parameters
+        ----------
+        autopilot : {"px4", "ardupilot"}
+        allocator : Mixer, optional
+            PX4 v1.14+: the table its control allocator computed from ``CA_ROTORn_*``.
+
+        Raises
+        ------
+        ConfigError
+            ArduPilot has no table for the frame (``quad_w``).
+        """
+        if allocator is not None:
+            return dataclasses.replace(self, mixer=allocator)
+        if self.frame == "table":
+            return self
+        if autopilot == "px4":
+            return dataclasses.replace(self, mixer=px4_mixer(self.frame))
+        try:
+            return dataclasses.replace(self, mixer=ardupilot_mixer(self.frame))
+        except KeyError:
+            raise ConfigError(self.source, "mixer", self.frame,
+                              "quad_x (FRAME_TYPE 1) or quad_plus (FRAME_TYPE 0) on ArduPilot, "
+                              "or \"table\" with ArduPilot's motor factors") from None
+
     # ----------------------------------------------------------------- loading
     @classmethod
     def from_toml(cls, path: str | Path) -> "Airframe":
@@ -302,6 +358,7 @@ class Airframe:
             motor_time_constant=float(values["motor_time_constant_s"]),
             drag_linear=float(values["drag_linear_N_per_mps"]),
             drag_angular=float(values["drag_angular_Nm_per_radps"]),
+            frame=data["mixer"],
             mixer=_parse_mixer(data, source),
             source=source,
         )
@@ -371,17 +428,17 @@ def _check_vector(data: dict, key: str, length: int, source: str, positive: bool
 
 
 def _parse_mixer(data: dict, source: str) -> Mixer:
-    """The file's ``mixer`` (a name from :data:`ni_mav.mixer.MIXER_NAMES`, or ``"table"``)."""
+    """The table of the file's ``mixer`` (a frame of :data:`ni_mav.mixer.FRAME_NAMES`): PX4's."""
     name = data["mixer"]
-    if name not in MIXER_NAMES:
+    if name not in FRAME_NAMES:
         raise ConfigError(source, "mixer", name,
-                          f"one of {list(MIXER_NAMES)} (the autopilot's mixer: PX4 v1.13 'set "
-                          "MIXER', ArduPilot FRAME_TYPE, or 'table' with mixer_table)")
+                          f"one of {list(FRAME_NAMES)} (the frame the autopilot mixes for: PX4 "
+                          "v1.13 'set MIXER', ArduPilot FRAME_TYPE; or 'table' with mixer_table)")
     if name != "table":
         if "mixer_table" in data:
             raise ConfigError(source, "mixer_table", data["mixer_table"],
                               "absent unless mixer = \"table\"")
-        return mixer_named(name)
+        return px4_mixer(name)
     rows = data.get("mixer_table")
     ok = (isinstance(rows, list) and len(rows) == 4
           and all(isinstance(row, list) and len(row) == 4 for row in rows)

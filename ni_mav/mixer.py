@@ -15,9 +15,13 @@ physics, and it differs between autopilots and airframe configurations:
   the vehicle's ``CA_ROTORn_PX/PY/KM`` parameters and normalises it in
   ``ControlAllocationPseudoInverse::updateControlAllocationMatrixScale`` (``sqrt(|col|^2 / (k/2))``
   with ``k`` the rotors that act on the axis).
-* **ArduPilot** (``ardupilot_quad_x``, ``ardupilot_quad_plus``): ``AP_MotorsMatrix::add_motor``
+* **ArduPilot** (``quad_x`` = ``FRAME_TYPE`` 1, ``quad_plus`` = 0): ``AP_MotorsMatrix::add_motor``
   gives each motor ``cos(angle + 90°)`` roll and ``cos(angle)`` pitch factors and ±1 yaw, then
   ``normalise_rpy_factors`` scales each axis so its largest factor is 0.5.
+
+The airframe file names the *frame* (``mixer = "quad_x"``); each autopilot realises it with its own
+table (:meth:`ni_mav.airframe.Airframe.for_autopilot`), so one unit differs between them: on a
+square X, PX4's unit is 1.41x (roll, pitch) and 2x (yaw) ArduPilot's.
 
 The body torque a unit command makes then follows from the physical geometry of the airframe
 (see :attr:`ni_mav.airframe.Airframe.control_effectiveness`). Writing the generator here (a
@@ -44,17 +48,19 @@ PX4_GEOMETRIES = {
 }
 
 #: ArduPilot ``AP_MotorsMatrix::setup_quad_matrix``: motor angle [deg] from the nose and yaw factor
-#: (+1 ``AP_MOTORS_MATRIX_YAW_FACTOR_CCW``), in ArduPilot's motor order MOT_1..MOT_4.
+#: (+1 ``AP_MOTORS_MATRIX_YAW_FACTOR_CCW``), in ArduPilot's motor order MOT_1..MOT_4 (the same
+#: physical order as PX4's: front-right, rear-left, front-left, rear-right; or right, left, front,
+#: rear on a + frame).
 ARDUPILOT_FRAMES = {
-    "ardupilot_quad_plus": ((90.0, -90.0, 0.0, 180.0), (1, 1, -1, -1)),   # FRAME_TYPE 0
-    "ardupilot_quad_x": ((45.0, -135.0, -45.0, 135.0), (1, 1, -1, -1)),   # FRAME_TYPE 1
+    "quad_plus": ((90.0, -90.0, 0.0, 180.0), (1, 1, -1, -1)),   # FRAME_TYPE 0
+    "quad_x": ((45.0, -135.0, -45.0, 135.0), (1, 1, -1, -1)),   # FRAME_TYPE 1
 }
 
-#: ArduPilot ``FRAME_CLASS`` 1 (quad): ``FRAME_TYPE`` -> mixer name.
-ARDUPILOT_FRAME_TYPES = {0: "ardupilot_quad_plus", 1: "ardupilot_quad_x"}
+#: ArduPilot ``FRAME_CLASS`` 1 (quad): ``FRAME_TYPE`` -> frame name.
+ARDUPILOT_FRAME_TYPES = {0: "quad_plus", 1: "quad_x"}
 
 #: PX4 v1.13 ``SYS_AUTOSTART`` -> the mixer its airframe script loads (``set MIXER ...``).
-PX4_AUTOSTART_MIXERS = {
+PX4_AUTOSTART_FRAMES = {
     4001: "quad_x",      # Generic Quadcopter
     4011: "quad_x",      # DJI F450
     5001: "quad_plus",   # Generic Quadcopter +
@@ -62,7 +68,9 @@ PX4_AUTOSTART_MIXERS = {
     10016: "quad_w",     # 3DR Iris Quadrotor SITL (jMAVSim's default)
 }
 
-MIXER_NAMES = tuple(PX4_GEOMETRIES) + tuple(ARDUPILOT_FRAMES) + ("table",)
+#: The airframe file's ``mixer`` values: a frame each autopilot realises with its own table, or
+#: ``table`` (given explicitly, used as is on every autopilot).
+FRAME_NAMES = tuple(PX4_GEOMETRIES) + ("table",)
 
 
 @dataclass(frozen=True)
@@ -72,8 +80,8 @@ class Mixer:
     Parameters
     ----------
     name : str
-        ``quad_x``, ``quad_w``, ``quad_plus``, ``ardupilot_quad_x``, ``ardupilot_quad_plus``,
-        ``px4_allocator`` (from ``CA_ROTORn_*``) or ``table`` (given explicitly).
+        Where the table comes from, for messages: ``px4 quad_x``, ``ardupilot quad_plus``,
+        ``px4 allocator (CA_ROTORn_*)``, ``table``.
     table : numpy.ndarray, shape (4, 4)
         Motor command per unit of (roll, pitch, yaw, thrust), rows in the autopilot's motor order.
     """
@@ -114,15 +122,22 @@ class Mixer:
         return np.clip(base + yaw * _headroom_scale(base, yaw, 0.0, 1.0), 0.0, 1.0)
 
 
-def mixer_named(name: str) -> Mixer:
-    """The table of a named PX4 v1.13 mixer or ArduPilot quad frame (see :data:`MIXER_NAMES`)."""
-    if name in PX4_GEOMETRIES:
-        positions, spins, cm = PX4_GEOMETRIES[name]
-        return Mixer(name, px4_normalised_table(positions, np.asarray(spins) * cm,
-                                                count_active_rotors=False))
-    if name in ARDUPILOT_FRAMES:
-        return Mixer(name, ardupilot_table(*ARDUPILOT_FRAMES[name]))
-    raise KeyError(name)
+def px4_mixer(frame: str) -> Mixer:
+    """PX4 v1.13's generated table of a geometry (``quad_x``, ``quad_w``, ``quad_plus``)."""
+    positions, spins, cm = PX4_GEOMETRIES[frame]
+    return Mixer(f"px4 {frame}", px4_normalised_table(positions, np.asarray(spins) * cm,
+                                                      count_active_rotors=False))
+
+
+def ardupilot_mixer(frame: str) -> Mixer:
+    """ArduPilot's motor factors of a quad frame (``quad_x``, ``quad_plus``); KeyError otherwise."""
+    return Mixer(f"ardupilot {frame}", ardupilot_table(*ARDUPILOT_FRAMES[frame]))
+
+
+def px4_allocator_mixer(positions, moment_coefficients) -> Mixer:
+    """PX4 v1.14+'s control-allocator table from ``CA_ROTORn_PX/PY`` [m] and ``CA_ROTORn_KM`` [m]."""
+    return Mixer("px4 allocator (CA_ROTORn_*)",
+                 px4_normalised_table(positions, moment_coefficients, count_active_rotors=True))
 
 
 def px4_normalised_table(positions, moment_coefficients, count_active_rotors: bool) -> np.ndarray:

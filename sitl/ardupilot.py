@@ -107,12 +107,12 @@ class ArduCopterAutopilot(LandDetector):
     """
 
     def __init__(self, airframe: Airframe, config, rate_hz: float) -> None:
-        self.airframe = airframe
+        self.airframe = airframe = airframe.for_autopilot("ardupilot")   # AP_MotorsMatrix factors
         self.config = config
         self.rate_hz = float(rate_hz)
         self.period = 1.0 / self.rate_hz
         self.params = ParameterStore(arducopter_param_specs(
-            airframe.hover_throttle, config.guided_options, config.guided_timeout,
+            airframe, config.guided_options, config.guided_timeout,
             config.system_id), on_change=self._on_param_change)
         self.cascade = self._make_cascade()
         self.hold = HoldController(airframe)
@@ -295,7 +295,7 @@ class ArduCopterAutopilot(LandDetector):
         if mode == Mode.STABILIZE:
             if self._landed:
                 return self._idle(attitude)
-            throttle = angle_boost(self.airframe.hover_throttle, attitude[0], attitude[1])
+            throttle = angle_boost(self.params["MOT_THST_HOVER"], attitude[0], attitude[1])
             return self._fly_level(throttle, gyro, attitude)
         climb = self._land_climb_rate(state) if mode == Mode.LAND else self._pilot_climb_rate(mode)
         if self._landed and climb <= 0.0:

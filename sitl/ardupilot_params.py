@@ -32,9 +32,9 @@ PILOT_SPEED_UP     INT16   250 cm/s  live: ALT_HOLD/LOITER stick climb rate at f
 PILOT_SPEED_DN     INT16   0 cm/s    live: stick descent rate at zero throttle (0: PILOT_SPEED_UP)
 SITL_RC_PRESENT    INT8    1         live: the SITL's RC receiver model (:mod:`sitl.rc`)
 SITL_RC_THROTTLE   REAL32  0.0       live: its throttle stick, 0..1 (0.5 centred)
-MOT_THST_HOVER     REAL32  airframe  informative: hover throttle
+MOT_THST_HOVER     REAL32  vehicle   informative: hover throttle (the plant's true one)
 FRAME_CLASS        INT8    1         informative: quad
-FRAME_TYPE         INT8    1         informative: X
+FRAME_TYPE         INT8    frame     informative: 0 plus, 1 X (the airframe's frame)
 SYSID_THISMAV      INT16   1         informative: the vehicle's system id
 =================  ======  ========  =========================================================
 """
@@ -72,14 +72,15 @@ class ParamSpec:
     default: float
 
 
-def arducopter_param_specs(hover_throttle: float, guided_options: int, guided_timeout: float,
+def arducopter_param_specs(airframe, guided_options: int, guided_timeout: float,
                            system_id: int) -> tuple[ParamSpec, ...]:
     """The SITL's ArduCopter parameters, in protocol order (ArduPilot's default values).
 
     Parameters
     ----------
-    hover_throttle : float
-        ``MOT_THST_HOVER`` (the airframe's).
+    airframe : ni_mav.airframe.Airframe
+        ``MOT_THST_HOVER`` starts at its hover throttle (the simulation sets the vehicle's true
+        one, as ``MOT_HOVER_LEARN`` does); ``FRAME_TYPE`` from its frame.
     guided_options, guided_timeout : int, float
         Start values of ``GUID_OPTIONS`` and ``GUID_TIMEOUT`` [s] (the SITL config's).
     system_id : int
@@ -87,6 +88,7 @@ def arducopter_param_specs(hover_throttle: float, guided_options: int, guided_ti
     """
     from ni_mav.control.ardupilot_cascade import (ARDUPILOT_ANGLE_P, ARDUPILOT_RATE_D,
                                                   ARDUPILOT_RATE_I, ARDUPILOT_RATE_P)
+    from sitl.airframe_params import ardupilot_frame_param_specs
     from sitl.rc import RC_PARAM_DEFAULTS
 
     defaults = {"angle_p": ARDUPILOT_ANGLE_P, "rate_p": ARDUPILOT_RATE_P,
@@ -108,9 +110,8 @@ def arducopter_param_specs(hover_throttle: float, guided_options: int, guided_ti
         ParamSpec("PILOT_SPEED_DN", INT16, 0),
         ParamSpec("SITL_RC_PRESENT", INT8, RC_PARAM_DEFAULTS["ardupilot"]["SITL_RC_PRESENT"]),
         ParamSpec("SITL_RC_THROTTLE", REAL32, RC_PARAM_DEFAULTS["ardupilot"]["SITL_RC_THROTTLE"]),
-        ParamSpec("MOT_THST_HOVER", REAL32, float(hover_throttle)),
-        ParamSpec("FRAME_CLASS", INT8, 1),
-        ParamSpec("FRAME_TYPE", INT8, 1),
+        ParamSpec("MOT_THST_HOVER", REAL32, float(airframe.hover_throttle)),
+        *ardupilot_frame_param_specs(airframe),
         ParamSpec("SYSID_THISMAV", INT16, int(system_id)),
     )
 

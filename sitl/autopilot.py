@@ -60,6 +60,7 @@ from sitl.ardupilot_params import ParameterStore
 from sitl.hold_control import HoldController, HoldTarget
 from sitl.land_detector import LandDetector
 from sitl.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
+from sitl.airframe_params import px4_airframe
 from sitl.parameters import px4_param_specs
 from sitl.rc import RcInput, stick_climb_rate
 
@@ -140,16 +141,15 @@ class Autopilot(LandDetector):
     """
 
     def __init__(self, airframe: Airframe, config, rate_hz: float) -> None:
-        self.airframe = airframe
         self.config = config
         self.version = getattr(config, "px4_version", "1.13")
+        self.airframe = airframe = px4_airframe(airframe, self.version)   # PX4's own mixing table
         self.period = 1.0 / float(rate_hz)
         self.cascade = make_px4_cascade(airframe, rate_hz)
         self.hold = HoldController(airframe)
         self.stream = OffboardStream(config.offboard_min_rate_hz, config.offboard_warmup,
                                      config.offboard_loss_timeout)
-        self.params = ParameterStore(px4_param_specs(self.version, airframe.hover_throttle,
-                                                     config.system_id),
+        self.params = ParameterStore(px4_param_specs(self.version, airframe, config.system_id),
                                      on_change=self._on_param_change)
         self.params.set("COM_OF_LOSS_T", config.offboard_loss_timeout)
         self.armed = False
@@ -361,7 +361,7 @@ class Autopilot(LandDetector):
                                                    state.velocity, attitude)
         else:
             reference = np.array([0.0, 0.0, self.hold_target.yaw])
-            throttle = self.airframe.hover_throttle
+            throttle = self.params["MPC_THR_HOVER"]
         return self._fly_attitude(reference, throttle, gyro, attitude)
 
     def _climb_demand(self) -> float:
@@ -475,7 +475,7 @@ class Autopilot(LandDetector):
             return float(self.setpoint.controls[3])
         if self.setpoint is not None:
             return self.setpoint.thrust
-        return self.airframe.hover_throttle
+        return self.params["MPC_THR_HOVER"]
 
     def _event(self, now: float, severity: int, text: str) -> None:
         self._events.append(AutopilotEvent(now, severity, text[:50]))

@@ -101,6 +101,8 @@ class Flavour:
     stale_heartbeat_after_ack: bool
     base_mode: Callable[[object], int]
     custom_mode_from_command: Callable[[list], int]
+    #: The parameter holding the autopilot's hover-throttle estimate.
+    hover_parameter: str
 
     def make_autopilot(self, airframe, config, rate_hz: float):
         """The autopilot logic, stepped at ``rate_hz`` [Hz]."""
@@ -117,6 +119,7 @@ class Flavour:
 
 PX4 = Flavour(
     name="px4", mav_autopilot=mavlink.MAV_AUTOPILOT_PX4, autopilot_class=Autopilot,
+    hover_parameter="MPC_THR_HOVER",
     parameter_table_class=ParameterTable, default_rates_hz=DEFAULT_RATES_HZ,
     optional_streams=OPTIONAL_STREAMS, data_streams=DATA_STREAMS, capabilities=CAPABILITIES,
     flight_sw_version=FLIGHT_SW_VERSION, heartbeat_on_mode_change=False,
@@ -125,6 +128,7 @@ PX4 = Flavour(
 
 ARDUPILOT = Flavour(
     name="ardupilot", mav_autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    hover_parameter="MOT_THST_HOVER",
     autopilot_class=ArduCopterAutopilot, parameter_table_class=ArduPilotParameterTable,
     default_rates_hz={mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0},
     optional_streams=tuple(sorted((set(DEFAULT_RATES_HZ) | set(OPTIONAL_STREAMS))

@@ -13,6 +13,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.airframe_params import px4_airframe_param_specs
 from sitl.ardupilot_params import ParamSpec, StoreParameterTable
 from sitl.px4_failsafe import px4_param_defaults
 from sitl.rc import RC_PARAM_DEFAULTS
@@ -21,8 +22,12 @@ REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 
 
-def px4_param_specs(version: str, hover_throttle: float, system_id: int) -> tuple[ParamSpec, ...]:
+def px4_param_specs(version: str, airframe, system_id: int) -> tuple[ParamSpec, ...]:
     """The SITL's PX4 parameters of ``version`` ("1.13" or "1.15"), with PX4's defaults.
+
+    ``SYS_AUTOSTART`` and (v1.15) ``CA_ROTOR*`` describe the airframe and its mixer
+    (:mod:`sitl.airframe_params`); ``MPC_THR_HOVER`` starts at the airframe's hover throttle and
+    the simulation sets it to the vehicle's true one (PX4's hover-thrust estimator).
 
     Live ones change the SITL's behaviour: the OFFBOARD failsafe set (:mod:`sitl.px4_failsafe`:
     ``COM_OF_LOSS_T``, ``COM_OBL_ACT`` on v1.13 only, ``COM_OBL_RC_ACT``, ``COM_RCL_EXCEPT``) and
@@ -34,8 +39,8 @@ def px4_param_specs(version: str, hover_throttle: float, system_id: int) -> tupl
         *(ParamSpec(name, REAL32 if name == "COM_OF_LOSS_T" else INT32, value)
           for name, value in failsafe.items()),
         ParamSpec("MAV_SYS_ID", INT32, system_id),
-        ParamSpec("SYS_AUTOSTART", INT32, 4001),            # generic quadcopter X
-        ParamSpec("MPC_THR_HOVER", REAL32, hover_throttle),
+        *px4_airframe_param_specs(airframe, version),
+        ParamSpec("MPC_THR_HOVER", REAL32, airframe.hover_throttle),
         ParamSpec("MPC_LAND_SPEED", REAL32, 0.7),           # AUTO.LAND descent [m/s]
         ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0),         # POSCTL/ALTCTL stick climb [m/s]
         ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.0),         # POSCTL/ALTCTL stick descent [m/s]

@@ -76,6 +76,11 @@ class Simulation:
         self.flavour = flavour_for(config.autopilot.flavour)
         self.autopilot = self.flavour.make_autopilot(config.airframe, config.autopilot,
                                                      self.physics_rate_hz / self.control_every)
+        # What the autopilot has learnt of the real vehicle's hover throttle (PX4's hover-thrust
+        # estimator into MPC_THR_HOVER, ArduPilot's MOT_HOVER_LEARN into MOT_THST_HOVER): the
+        # plant's, with the mass mismatch of [plant] mass_scale.
+        self.autopilot.params.set(self.flavour.hover_parameter,
+                                  config.airframe.hover_throttle * config.plant.mass_scale)
         on_ground = config.autopilot.start == "ground"
         self.state = self.plant.initial_state(altitude=config.autopilot.start_altitude,
                                               on_ground=on_ground)

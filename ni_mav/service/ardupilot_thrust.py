@@ -173,13 +173,15 @@ def safe_thrust_field(semantics: ThrustSemantics, hover_throttle: float) -> floa
     return HOLD_ALTITUDE if semantics is ThrustSemantics.CLIMB_RATE else float(hover_throttle)
 
 
-def ardupilot_thrust(config, semantics: ThrustSemantics, limits: ClimbRateLimits = ClimbRateLimits()):
-    """The thrust source for ``config`` (a :class:`ni_mav.config.Config`) under ``semantics``."""
+def ardupilot_thrust(config, semantics: ThrustSemantics, limits: ClimbRateLimits = ClimbRateLimits(),
+                     airframe=None):
+    """The thrust source for ``config`` (a :class:`ni_mav.config.Config`) under ``semantics``
+    (``airframe``: as the vehicle flies it; default the config's)."""
     from ni_mav.service.thrust import make_thrust
 
     thrust = config.thrust
     if semantics is ThrustSemantics.THRUST:
-        return LevelAttitudeThrust(make_thrust(config))
+        return LevelAttitudeThrust(make_thrust(config, airframe))
     if thrust.mode == "hover":
         return ConstantThrustField(HOLD_ALTITUDE)
     if thrust.mode == "fixed":

@@ -15,7 +15,11 @@ What is read from the vehicle, and logged in words (what was read, and what fell
 * PX4's offboard-loss action (``COM_OBL_ACT`` on v1.13, ``COM_OBL_RC_ACT``) and RC-loss exception
   (``COM_RCL_EXCEPT``): a warning when a dead companion would leave a vehicle that nothing holds,
   or when PX4 will not enter OFFBOARD without RC;
-* ``RC_CHANNELS`` is streamed (5 Hz) so that hand-back and refusals know whether a pilot is there.
+* ``RC_CHANNELS`` is streamed (5 Hz) so that hand-back and refusals know whether a pilot is there;
+* the mixer the vehicle runs (``SYS_AUTOSTART`` on PX4 v1.13, ``CA_ROTOR*`` on v1.14+,
+  ``FRAME_CLASS``/``FRAME_TYPE`` on ArduPilot) against the airframe file's ``mixer``, refused on
+  a mismatch (:mod:`ni_mav.service.vehicle_airframe`), and the autopilot's hover throttle
+  (``MPC_THR_HOVER``, ``MOT_THST_HOVER``), which replaces the file's: :attr:`Configurator.airframe`.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import logging
 import math
 import time
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.errors import ConfigError
@@ -35,6 +40,7 @@ from ni_mav.service.autopilot_hold import (FLOAT32_SLACK, HOLD_PARAMETER, loss_a
 from ni_mav.service.flavour import Px4Flavour
 from ni_mav.service.parameters import read_parameter, write_parameter
 from ni_mav.service.refusal import RCL_EXCEPT_OFFBOARD
+from ni_mav.service import vehicle_airframe as va
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +82,8 @@ class Configurator:
         #: PX4 ``COM_RCL_EXCEPT`` (None: not read); for the refusal hint.
         self.rcl_except: int | None = None
         self.version: int | None = None
+        #: The airframe as this vehicle flies it: its mixing table and hover throttle.
+        self.airframe = config.airframe
 
     async def wait_for_heartbeat(self) -> eng.AutopilotProfile:
         """Wait for the autopilot's HEARTBEAT (hinting every 10 s); its mode profile."""
@@ -101,6 +109,7 @@ class Configurator:
         the ATTITUDE rate measured over :data:`RATE_MEASURE_S` [Hz]."""
         rate = self.config.loop.rate_hz
         await self.read_version()
+        await self.read_airframe()
         for request in self.profile.stream_requests(rate, self.config.thrust.mode):
             await self.request_interval(request.message_id, request.rate_hz)
         await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
@@ -152,6 +161,32 @@ class Configurator:
                               "SET_ACTUATOR_CONTROL_TARGET input and answers OFFBOARD with "
                               "TEMPORARILY_REJECTED; 'actuator' needs PX4 v1.13 or older")
         return self.version
+
+    async def read_airframe(self):
+        """The vehicle's mixer (checked against the file) and hover throttle (module docstring)."""
+        airframe = self.config.airframe
+        if self.profile.name == "ardupilot":
+            airframe, said = va.check_ardupilot_frame(airframe, await self.read("FRAME_CLASS"),
+                                                      await self.read("FRAME_TYPE"))
+        elif (self.version or 0) >= 114:
+            count = await self.read("CA_ROTOR_COUNT")
+            values = {}
+            for name in va.ca_parameter_names() if count is not None else ():
+                values[name] = await self.read(name)
+            complete = count is not None and all(v is not None for v in values.values())
+            airframe, said = va.check_px4_allocator(airframe, values if complete else None, count)
+        else:
+            airframe, said = va.check_px4_autostart(airframe, await self.read("SYS_AUTOSTART"))
+        log.info("%s", said)
+        airframe, said = va.adopt_hover_throttle(
+            airframe, self.profile.name, await self.read(va.HOVER_PARAMETER[self.profile.name]))
+        log.info("%s", said)
+        scale = airframe.torque_scale
+        log.info("one unit of normalised torque = %.3f / %.3f / %.3f N m (roll/pitch/yaw)%s", *scale,
+                 "" if np.allclose(airframe.control_effectiveness, np.diag(scale))
+                 else "; the table couples the axes and the service undoes it")
+        self.airframe = airframe
+        return airframe
 
     async def secure_hold_time(self) -> None:
         """Bound how long a dead companion's last set-point is flown (module docstring)."""

@@ -101,6 +101,11 @@ class OutputEncoder:
         self.substituted = 0
         self.check: Callable | None = None
 
+    def use_airframe(self, airframe) -> None:
+        """Encode for the airframe as the vehicle flies it (its mixer's units, its hover)."""
+        self.effectiveness = airframe.control_effectiveness
+        self.hover = float(airframe.hover_throttle)
+
     def use_autopilot_rules(self, hover: float, rate_p, check: Callable | None = None) -> None:
         """Adapt to the autopilot (ArduPilot): safe thrust field, rate-loop P, a message check.
 

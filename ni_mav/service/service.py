@@ -312,6 +312,8 @@ class NiMavService:
             return self._refuse_to_fly(exc)
         if self.configurator.rate_ceiling is not None:
             self.encoder.max_rate = self.configurator.rate_ceiling
+        self.encoder.use_airframe(self.configurator.airframe)
+        self.thrust = make_thrust(self.config, self.configurator.airframe)
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
         self.vehicle.take_reboot()
@@ -331,9 +333,11 @@ class NiMavService:
     def _adapt_to_ardupilot(self) -> None:
         """ArduPilot: thrust per GUID_OPTIONS, ATC_RAT_*_P for rates, its SET_ATTITUDE_TARGET rules."""
         semantics = self.configurator.thrust_semantics
-        self.thrust = ardupilot_thrust(self.config, semantics, self.configurator.climb_limits)
+        airframe = self.configurator.airframe
+        self.thrust = ardupilot_thrust(self.config, semantics, self.configurator.climb_limits,
+                                       airframe)
         self.encoder.use_autopilot_rules(
-            hover=safe_thrust_field(semantics, self.config.airframe.hover_throttle),
+            hover=safe_thrust_field(semantics, airframe.hover_throttle),
             rate_p=self.profile.rate_loop_p(self.config.output), check=message_problems)
 
     # =============================================================== the fixed-rate tick

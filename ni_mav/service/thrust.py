@@ -132,12 +132,14 @@ class AltitudeThrust:
         return float(np.clip(self.airframe.normalise_thrust(force), 0.0, 1.0))
 
 
-def make_thrust(config):
-    """The thrust source of a :class:`ni_mav.config.Config`."""
+def make_thrust(config, airframe=None):
+    """The thrust source of a :class:`ni_mav.config.Config` (``airframe``: as the vehicle flies
+    it, e.g. with its hover throttle; default the config's)."""
     thrust = config.thrust
+    airframe = config.airframe if airframe is None else airframe
     if thrust.mode == "hover":
-        return HoverThrust(config.airframe)
+        return HoverThrust(airframe)
     if thrust.mode == "fixed":
         return FixedThrust(thrust.fixed)
-    return AltitudeThrust(config.airframe, thrust.altitude_kp, thrust.altitude_gamma,
+    return AltitudeThrust(airframe, thrust.altitude_kp, thrust.altitude_gamma,
                           thrust.altitude_phi, config.loop.period, thrust.altitude_max_tilt)

@@ -128,7 +128,7 @@ def test_iris_on_the_quad_w_mixer_couples_yaw_into_roll():
 
 
 def test_ardupilot_quad_plus_unit_is_one_side_full():
-    quad = Airframe.from_toml(F450_PATH.parent / "ardupilot-quad.toml")
+    quad = Airframe.from_toml(F450_PATH.parent / "ardupilot-quad.toml").for_autopilot("ardupilot")
     np.testing.assert_allclose(quad.torque_scale[:2], [18.859 * 0.35] * 2, rtol=1e-9)
     assert quad.hover_throttle == pytest.approx(3.0 * 9.80665 / (4 * 18.859), rel=1e-9)
 
@@ -204,7 +204,7 @@ def test_airframe_file_with_bad_toml(tmp_path):
     ("rotor_speed_min_radps", 2000.0, "less than rotor_speed_max_radps"),
     ("motor_time_constant_s", 0.0, "positive"),
     ("thrust_coeff_N_per_rad2s2", math.nan, "finite"),
-    ("mixer", "quad_q", "one of ['quad_x', 'quad_w'"),
+    ("mixer", "quad_q", "one of ['quad_x', 'quad_w', 'quad_plus', 'table']"),
     ("mixer_table", [[0.5, 0.5, 0.5, 1.0]] * 4, "absent unless mixer"),
 ])
 def test_bad_airframe_values_name_key_value_and_allowed(key, value, allowed):
@@ -251,3 +251,19 @@ def test_a_table_mixer_without_its_table_names_mixer_table():
         Airframe.from_mapping(data, source="x.toml")
     assert caught.value.key == "mixer_table" and caught.value.value == "<missing>"
     assert "four rows [roll, pitch, yaw, thrust]" in caught.value.allowed
+
+
+def test_one_frame_two_autopilots_two_units(f450):
+    """ArduPilot's unit on the same square X is 1/sqrt(2) (roll, pitch) and 1/2 (yaw) of PX4's."""
+    ardupilot = f450.for_autopilot("ardupilot")
+    np.testing.assert_allclose(f450.torque_scale / ardupilot.torque_scale,
+                               [math.sqrt(2.0), math.sqrt(2.0), 2.0], rtol=1e-6)
+    np.testing.assert_allclose(ardupilot.for_autopilot("px4").control_effectiveness,
+                               f450.control_effectiveness)
+
+
+def test_ardupilot_cannot_fly_a_wide_quad_table():
+    iris = Airframe.from_toml(F450_PATH.parent / "iris.toml")
+    with pytest.raises(ConfigError) as caught:
+        iris.for_autopilot("ardupilot")
+    assert caught.value.key == "mixer" and "quad_x (FRAME_TYPE 1)" in caught.value.allowed
