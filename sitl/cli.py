@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "configs/sitl-f450.toml)")
     parser.add_argument("--plant", choices=("builtin", "jsbsim", "paper"),
                         help="vehicle model (overrides [plant] kind)")
+    parser.add_argument("--airframe", metavar="NAME|FILE",
+                        help="vehicle airframe (overrides [airframe] file): an installed one "
+                        "(f450, iris = PX4 jMAVSim's iris on the quad_w mixer, ardupilot-quad = "
+                        "ArduPilot SITL's + quad) or an airframe TOML file; its mixer is the "
+                        "frame the emulated autopilot mixes for")
     parser.add_argument("--rig", choices=("free", "gimbal"),
                         help="free flight, or a 3-DOF attitude gimbal (overrides [plant] rig)")
     parser.add_argument("--link", action="append", default=[], metavar="[NAME=]URL",
@@ -129,7 +134,18 @@ def load_config(args):
     faults = config.faults
     if args.fault:
         faults = _with_faults(faults, args.fault)
-    return dataclasses.replace(config, plant=plant, autopilot=autopilot, faults=faults)
+    airframe = config.airframe if not args.airframe else installed_or_file_airframe(args.airframe)
+    return dataclasses.replace(config, plant=plant, autopilot=autopilot, faults=faults,
+                               airframe=airframe)
+
+
+def installed_or_file_airframe(value: str):
+    """``--airframe``: an installed airframe's name (``iris``) or a path to an airframe file."""
+    from ni_mav.airframe import Airframe
+    from ni_mav.config import default_airframe_path
+
+    installed = default_airframe_path().parent / f"{value}.toml"
+    return Airframe.from_toml(installed if installed.is_file() else Path(value))
 
 
 def _with_faults(schedule, specs: list[str]):
@@ -236,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return asyncio.run(serve(args, config, specs, signing_key))
-    except (OSError, ValueError) as exc:  # a udpin port already in use, an unknown --param
+    except (ConfigError, OSError, ValueError) as exc:  # a port in use, an unknown --param, a frame
+        # the autopilot has no table for
         print(f"ni-mav-sitl: {exc}", file=sys.stderr)
         return 2
 
