@@ -113,6 +113,9 @@ class OutputConfig:
     #: ArduPilot's rate-loop P (ATC_RAT_RLL_P, ATC_RAT_PIT_P, ATC_RAT_YAW_P), used instead of
     #: ``rate_loop_p`` when the autopilot is ArduPilot.
     ardupilot_rate_loop_p: tuple[float, float, float] = (0.135, 0.135, 0.18)
+    #: True when the file sets ``rate_loop_p`` or ``ardupilot_rate_loop_p``: they then override
+    #: the gains read from the vehicle (with a warning); otherwise they are only the fallback.
+    rate_loop_p_from_file: bool = False
 
 
 @dataclass(frozen=True)
@@ -366,6 +369,7 @@ def _looks_like_connection(text: str) -> bool:
 
 def _parse_output(table: Table) -> OutputConfig:
     mode = table.choice("mode", OUTPUT_MODES, "actuator")
+    from_file = "rate_loop_p" in table.data or "ardupilot_rate_loop_p" in table.data
     p = table.vector("rate_loop_p", positive=True, default=[0.15, 0.15, 0.2],
                      unit="normalised torque per rad/s")
     max_rate = table.vector("max_rate_dps", positive=True, default=[220.0, 220.0, 200.0], unit="deg/s")
@@ -373,7 +377,7 @@ def _parse_output(table: Table) -> OutputConfig:
                                unit="normalised torque per rad/s")
     table.finish()
     return OutputConfig(mode=mode, rate_loop_p=p, max_rate=tuple(np.deg2rad(max_rate)),
-                        ardupilot_rate_loop_p=ardupilot_p)
+                        ardupilot_rate_loop_p=ardupilot_p, rate_loop_p_from_file=from_file)
 
 
 def _parse_thrust(table: Table) -> ThrustConfig:

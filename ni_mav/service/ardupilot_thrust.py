@@ -59,6 +59,14 @@ class ClimbRateLimits:
     speed_down: float = DEFAULT_SPEED_DOWN
 
     @classmethod
+    def from_speeds(cls, speed_up: float | None, speed_down: float | None) -> "ClimbRateLimits":
+        """From speeds in m/s (None or non-positive -> ArduCopter's default)."""
+        def checked(value, default):
+            return float(value) if value is not None and math.isfinite(value) and value > 0 \
+                else default
+        return cls(checked(speed_up, DEFAULT_SPEED_UP), checked(speed_down, DEFAULT_SPEED_DOWN))
+
+    @classmethod
     def from_params_cm(cls, speed_up_cm: float | None, speed_down_cm: float | None) -> "ClimbRateLimits":
         """From the parameters in cm/s (None or non-positive -> ArduCopter's default)."""
         def metres(value, default):

@@ -38,7 +38,8 @@ from ni_mav.service.ardupilot_thrust import ClimbRateLimits, ThrustSemantics, se
 from ni_mav.service.autopilot_hold import (FLOAT32_SLACK, HOLD_PARAMETER, loss_action_warning,
                                            plan_hold, px4_loss_action, rate_ceiling)
 from ni_mav.service.flavour import Px4Flavour
-from ni_mav.service.parameters import read_parameter, write_parameter
+from ni_mav.service import param_names as names
+from ni_mav.service.parameters import read_first, read_parameter, write_parameter
 from ni_mav.service.refusal import RCL_EXCEPT_OFFBOARD
 from ni_mav.service import vehicle_airframe as va
 
@@ -84,6 +85,8 @@ class Configurator:
         self.version: int | None = None
         #: The airframe as this vehicle flies it: its mixing table and hover throttle.
         self.airframe = config.airframe
+        #: The rate-loop P gains the rates encoder assumes (read, or the config's).
+        self.rate_loop_p = None
 
     async def wait_for_heartbeat(self) -> eng.AutopilotProfile:
         """Wait for the autopilot's HEARTBEAT (hinting every 10 s); its mode profile."""
@@ -115,6 +118,8 @@ class Configurator:
         await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
         if self.profile.name == "ardupilot":
             await self.read_thrust_semantics()
+        if self.config.output.mode == "rates":
+            await self.read_rate_gains()
         await self.secure_hold_time()
         if self.profile.name == "px4":
             await self.check_px4_failsafes()
@@ -246,17 +251,50 @@ class Configurator:
             log.warning("GUID_OPTIONS not readable: assuming 0, SET_ATTITUDE_TARGET thrust = %s",
                         semantics.value)
         else:
-            speed_up = await read_parameter(self.link, self.vehicle.params, self.autopilot,
-                                            "WPNAV_SPEED_UP", clock=self.clock)
-            speed_down = await read_parameter(self.link, self.vehicle.params, self.autopilot,
-                                              "WPNAV_SPEED_DN", clock=self.clock)
-            self.climb_limits = ClimbRateLimits.from_params_cm(speed_up, speed_down)
+            speed_up = await self.read_renamed(names.ARDUPILOT_CLIMB_UP, ClimbRateLimits().speed_up)
+            speed_down = await self.read_renamed(names.ARDUPILOT_CLIMB_DOWN,
+                                                 ClimbRateLimits().speed_down)
+            self.climb_limits = ClimbRateLimits.from_speeds(speed_up, speed_down)
             log.info("GUID_OPTIONS = %d: SET_ATTITUDE_TARGET thrust = %s", round(options), semantics.value)
         if semantics is ThrustSemantics.CLIMB_RATE:
-            log.info("climb-rate limits %.2f m/s up, %.2f m/s down (WPNAV_SPEED_UP / _DN)",
+            log.info("climb-rate limits %.2f m/s up, %.2f m/s down",
                      self.climb_limits.speed_up, self.climb_limits.speed_down)
         self.thrust_semantics = semantics
         return semantics
+
+    async def read_renamed(self, candidates, fallback: float) -> float | None:
+        """A parameter under its generation's name first, then the other (SI units)."""
+        found = await read_first(self.link, self.vehicle.params, self.autopilot,
+                                 names.ordered(candidates, self.version), clock=self.clock,
+                                 bytewise=self.bytewise)
+        if found is None:
+            log.warning("%s: not present on the vehicle: using %g", names.described(candidates),
+                        fallback)
+            return None
+        name, value = found
+        log.info("%s = %g %s read (%g in SI)", name.name, value / name.to_si, name.unit, value)
+        return value
+
+    async def read_rate_gains(self) -> tuple[float, float, float]:
+        """The autopilot's rate-loop P gains for the rates encoder (config overrides, warned)."""
+        params = names.RATE_LOOP_P[self.profile.name]
+        configured = self.profile.rate_loop_p(self.config.output)
+        read = [await self.read(name) for name in params]
+        shown = ", ".join(f"{n} = {'absent' if v is None else f'{v:g}'}" for n, v in zip(params, read))
+        if self.config.output.rate_loop_p_from_file:
+            log.warning("rates mode: the config's rate-loop P %s overrides the vehicle's (%s)",
+                        "/".join(f"{p:g}" for p in configured), shown)
+            gains = configured
+        else:
+            gains = tuple(c if v is None or not math.isfinite(v) or v <= 0 else float(v)
+                          for c, v in zip(configured, read))
+            missing = [n for n, v in zip(params, read) if v is None]
+            (log.warning if missing else log.info)(
+                "rates mode: rate-loop P %s read from the vehicle (%s)%s",
+                "/".join(f"{p:g}" for p in gains), shown,
+                f"; not present: {', '.join(missing)}, using the config's default" if missing else "")
+        self.rate_loop_p = gains
+        return gains
 
     async def request_interval(self, message_id: int, rate_hz: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL, retried until a COMMAND_ACK; True if accepted."""

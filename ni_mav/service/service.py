@@ -316,6 +316,8 @@ class NiMavService:
         self.thrust = make_thrust(self.config, self.configurator.airframe)
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
+        if self.configurator.rate_loop_p is not None:
+            self.encoder.rate_p = tuple(self.configurator.rate_loop_p)
         self.vehicle.take_reboot()
         self.timers.streaming_since = None
         self.machine.go(State.STANDBY, f"ATTITUDE at {self.attitude_rate_hz:.0f} Hz "

@@ -173,6 +173,9 @@ class VehicleView:
     def _on_param_value(self, message, arrival: float) -> None:
         self.params.on_param_value(message, arrival)
 
+    def _on_param_error(self, message, arrival: float) -> None:
+        self.params.on_param_error(message, arrival)
+
     def _on_command_ack(self, message, arrival: float) -> None:
         ack = Ack(int(message.result), arrival, int(message.command))
         self.acks[int(message.command)] = ack
