@@ -74,7 +74,9 @@ NOT_ARMABLE = frozenset({Mode.LAND})
 LAND_DETECTOR_TRIGGER = 1.0
 #: ArduCopter 4.5.7 official (``AP_FWVersion``: major << 24 | minor << 16 | patch << 8 | type).
 FIRMWARE_VERSION = (4, 5, 7)
-BANNER = "ArduCopter V%d.%d.%d (ni-mav SITL)" % FIRMWARE_VERSION
+#: ``[autopilot] ardupilot_version`` -> (major, minor, patch, FIRMWARE_VERSION_TYPE).
+FIRMWARE_VERSIONS = {"4.5": (4, 5, 7, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
+                     "4.8": (4, 8, 0, mavlink.FIRMWARE_VERSION_TYPE_DEV)}
 ZERO3 = np.zeros(3)
 NAN3 = np.full(3, np.nan)
 
@@ -165,9 +167,14 @@ class ArduCopterAutopilot(LandDetector):
 
     @property
     def flight_sw_version(self) -> int:
-        """``AUTOPILOT_VERSION.flight_sw_version`` (ArduCopter 4.5.7, official)."""
-        return ((FIRMWARE_VERSION[0] << 24) | (FIRMWARE_VERSION[1] << 16)
-                | (FIRMWARE_VERSION[2] << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL)
+        """``AUTOPILOT_VERSION.flight_sw_version`` (ArduCopter 4.5.7 official, or 4.8.0-dev)."""
+        major, minor, patch, kind = FIRMWARE_VERSIONS[self.version]
+        return (major << 24) | (minor << 16) | (patch << 8) | kind
+
+    @property
+    def version(self) -> str:
+        """The emulated ArduCopter version, ``"4.5"`` or ``"4.8"``."""
+        return getattr(self.config, "ardupilot_version", "4.5")
 
     @property
     def system_status(self) -> int:
@@ -455,7 +462,10 @@ class ArduCopterAutopilot(LandDetector):
         self._event(now, mavlink.MAV_SEVERITY_INFO, "Disarming motors")
 
     def _banner(self, now: float) -> None:
-        self._event(now, mavlink.MAV_SEVERITY_INFO, BANNER)
+        major, minor, patch, kind = FIRMWARE_VERSIONS[self.version]
+        self._event(now, mavlink.MAV_SEVERITY_INFO,
+                    f"ArduCopter V{major}.{minor}.{patch}"
+                    f"{'-dev' if kind == mavlink.FIRMWARE_VERSION_TYPE_DEV else ''} (ni-mav SITL)")
         self._event(now, mavlink.MAV_SEVERITY_INFO, "Frame: QUAD/X")
 
     def _event(self, now: float, severity: int, text: str) -> None:

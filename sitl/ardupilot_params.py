@@ -64,6 +64,29 @@ ATTITUDE_GAINS = {
 
 
 @dataclass(frozen=True)
+class WireName:
+    """How a stored parameter appears on the wire: its name there, the factor from the stored
+    unit to the wire's, and the wire's ``MAV_PARAM_TYPE``."""
+
+    wire_name: str
+    store_name: str
+    scale: float
+    kind: int
+
+
+#: ArduCopter 4.7+ renames (seen on 4.8.0-dev): stored name -> (new name, factor, new type).
+RENAMED_4_8 = {
+    "WPNAV_SPEED_UP": ("WP_SPD_UP", 0.01, REAL32),      # cm/s -> m/s
+    "WPNAV_SPEED_DN": ("WP_SPD_DN", 0.01, REAL32),
+    "WPNAV_ACCEL_Z": ("WP_ACC_Z", 0.01, REAL32),        # cm/s^2 -> m/s^2
+    "LAND_SPEED": ("LAND_SPD_MS", 0.01, REAL32),        # cm/s -> m/s
+    "SYSID_THISMAV": ("MAV_SYSID", 1.0, INT16),
+}
+#: Gone in 4.8.0-dev (the SITL keeps using its defaults).
+REMOVED_4_8 = frozenset({"LAND_ALT_LOW", "PSC_POSZ_P", "PSC_VELZ_P"})
+
+
+@dataclass(frozen=True)
 class ParamSpec:
     """One parameter: ArduPilot name (at most 16 characters), ``MAV_PARAM_TYPE``, default."""
 
@@ -183,17 +206,24 @@ class StoreParameterTable:
     #: Answer a refused PARAM_SET with the value kept (PX4) or not at all (ArduPilot).
     reply_when_refused = True
 
+    #: Answer PARAM_REQUEST_READ of an unknown name with PARAM_ERROR (ArduPilot 4.7+).
+    param_error_for_unknown = False
+
     def __init__(self, autopilot, system_id: int) -> None:
         self.store: ParameterStore = autopilot.params
-        self._names = [spec.name for spec in self.store.specs]
-        self._index = {name: i for i, name in enumerate(self._names)}
+        self._entries = self.entries(autopilot)
+        self._index = {entry.wire_name: i for i, entry in enumerate(self._entries)}
+
+    def entries(self, autopilot) -> list["WireName"]:
+        """The parameters as the wire shows them (default: the store's names and units)."""
+        return [WireName(spec.name, spec.name, 1.0, spec.kind) for spec in self.store.specs]
 
     def __len__(self) -> int:
-        return len(self._names)
+        return len(self._entries)
 
     def find(self, name: str, index: int = -1) -> int | None:
         """Index of a parameter by name, or by ``index`` when it is >= 0; None if unknown."""
-        if 0 <= index < len(self._names):
+        if 0 <= index < len(self._entries):
             return index
         return self._index.get(name.rstrip("\x00"))
 
@@ -202,18 +232,19 @@ class StoreParameterTable:
         index = self.find(name)
         if index is None:
             return None
-        name = self._names[index]
-        value = self.from_wire(wire_value, self.store.kinds[name])
-        if not math.isfinite(value) or not self.store.set(name, value):
+        entry = self._entries[index]
+        value = self.from_wire(wire_value, entry.kind) / entry.scale
+        if not math.isfinite(value) or not self.store.set(entry.store_name, value):
             return None
         return index
 
     def message(self, index: int):
         """``PARAM_VALUE`` for the parameter at ``index``."""
-        name = self._names[index]
-        kind = self.store.kinds[name]
+        entry = self._entries[index]
+        value = self.store[entry.store_name] * entry.scale
         return mavlink.MAVLink_param_value_message(
-            name.encode("ascii"), self.to_wire(self.store[name], kind), kind, len(self._names), index)
+            entry.wire_name.encode("ascii"), self.to_wire(value, entry.kind), entry.kind,
+            len(self._entries), index)
 
     @staticmethod
     def to_wire(value: float, kind: int) -> float:
@@ -231,3 +262,22 @@ class ArduPilotParameterTable(StoreParameterTable):
 
     #: ArduPilot sends nothing back for a refused (unknown or non-finite) PARAM_SET.
     reply_when_refused = False
+
+    def __init__(self, autopilot, system_id: int) -> None:
+        super().__init__(autopilot, system_id)
+        #: ArduPilot 4.7+ answers a read of an unknown name with PARAM_ERROR DOES_NOT_EXIST
+        #: (``GCS_MAVLINK::handle_param_request_read``); 4.5 stays silent.
+        self.param_error_for_unknown = getattr(autopilot, "version", "4.5") == "4.8"
+
+    def entries(self, autopilot) -> list[WireName]:
+        """4.8.0-dev: the renamed parameters under their new names and units, the removed ones
+        hidden; 4.5: the store as it is."""
+        if getattr(autopilot, "version", "4.5") != "4.8":
+            return super().entries(autopilot)
+        entries = []
+        for spec in self.store.specs:
+            if spec.name in REMOVED_4_8:
+                continue
+            wire_name, scale, kind = RENAMED_4_8.get(spec.name, (spec.name, 1.0, spec.kind))
+            entries.append(WireName(wire_name, spec.name, scale, kind))
+        return entries

@@ -90,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--px4-version", choices=("1.13", "1.15"),
                         help="PX4 version to emulate (overrides [autopilot] px4_version): its "
                         "parameters, failsafes and inputs (1.15: no SET_ACTUATOR_CONTROL_TARGET)")
+    parser.add_argument("--ardupilot-version", choices=("4.5", "4.8"),
+                        help="ArduCopter version to emulate (overrides [autopilot] "
+                        "ardupilot_version): 4.5 (4.5.7, old parameter names) or 4.8 (4.8.0-dev: "
+                        "WP_SPD_UP/DN in m/s, MAV_SYSID, LAND_SPD_MS..., PARAM_ERROR for an "
+                        "unknown parameter)")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="set an autopilot parameter at boot (repeat), as PX4's rcS "
                         "'param set' or an ArduPilot defaults file; e.g. COM_RCL_EXCEPT=4")
@@ -131,6 +136,8 @@ def load_config(args):
         autopilot = dataclasses.replace(autopilot, flavour=args.autopilot)
     if args.px4_version:
         autopilot = dataclasses.replace(autopilot, px4_version=args.px4_version)
+    if args.ardupilot_version:
+        autopilot = dataclasses.replace(autopilot, ardupilot_version=args.ardupilot_version)
     faults = config.faults
     if args.fault:
         faults = _with_faults(faults, args.fault)

@@ -265,6 +265,11 @@ class MessageHandler:
         if not self._for_us(msg):
             return Replies([], handled=False)
         index = self.parameters.find(msg.param_id, msg.param_index)
+        if index is None and getattr(self.parameters, "param_error_for_unknown", False):
+            return Replies([mavlink.MAVLink_param_error_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), _as_bytes(msg.param_id),
+                msg.param_index,
+                mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)])
         return Replies([] if index is None else [self.parameters.message(index)])
 
     def _param_set(self, msg, streams) -> Replies:
@@ -345,3 +350,8 @@ def arducopter_mode_from_command(params) -> int:
 def _whole(value: float, default: int = 0) -> int:
     """A command parameter as an integer; NaN (MAVLink's "unused") and inf give ``default``."""
     return int(round(value)) if math.isfinite(value) else default
+
+
+def _as_bytes(text) -> bytes:
+    """A decoded ``char[]`` field (str or bytes) as bytes, for re-encoding."""
+    return text.encode("ascii", errors="replace") if isinstance(text, str) else bytes(text)

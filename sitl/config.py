@@ -24,6 +24,7 @@ from sitl.sensors import DEFAULT_GYRO_NOISE, GYRO_FAULTS, SensorConfig
 PLANT_KINDS = ("builtin", "jsbsim", "paper")
 STARTS = ("hover", "ground")
 FLAVOURS = ("px4", "ardupilot")
+ARDUPILOT_VERSIONS = ("4.5", "4.8")
 
 
 def default_sitl_config_path() -> Path:
@@ -86,6 +87,9 @@ class AutopilotConfig:
     offboard_warmup : float
         Seconds of set-point streaming demanded before OFFBOARD is accepted [s]. Real PX4 v1.13
         and v1.15 accept OFFBOARD on the first set-point (0, the default).
+    ardupilot_version : {"4.5", "4.8"}
+        ArduPilot flavour: 4.5.7 (the old parameter names, silence for an unknown one) or
+        4.8.0-dev (renamed parameters, PARAM_ERROR for an unknown one).
     px4_version : {"1.13", "1.15"}
         PX4 flavour: which version's parameters, failsafes and inputs are emulated
         (:mod:`sitl.px4_failsafe`).
@@ -107,6 +111,7 @@ class AutopilotConfig:
     offboard_min_rate_hz: float = 2.0
     offboard_warmup: float = 0.0
     px4_version: str = "1.13"
+    ardupilot_version: str = "4.5"
     system_id: int = 1
     component_id: int = 1
     flavour: str = "px4"
@@ -211,6 +216,7 @@ def _parse_autopilot(table: Table) -> AutopilotConfig:
                                           unit="Hz"),
         offboard_warmup=table.number("offboard_warmup_s", 0.0, 0.0, 60.0, unit="s"),
         px4_version=table.choice("px4_version", PX4_VERSIONS, "1.13"),
+        ardupilot_version=table.choice("ardupilot_version", ARDUPILOT_VERSIONS, "4.5"),
         system_id=table.integer("system_id", 1, 1, 255),
         component_id=table.integer("component_id", 1, 1, 255),
         flavour=table.choice("flavour", FLAVOURS, "px4"),

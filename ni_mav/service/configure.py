@@ -45,7 +45,12 @@ from ni_mav.service import vehicle_airframe as va
 
 log = logging.getLogger(__name__)
 
-RATE_MEASURE_S = 1.0
+#: Shortest window the ATTITUDE rate is measured over [s]; the parameter reads run inside it.
+RATE_MEASURE_S = 0.5
+#: While waiting for the first HEARTBEAT, ask for one this often [s] (MAV_CMD_REQUEST_MESSAGE;
+#: PX4 and ArduPilot both answer it: ArduPilot's map_message_id_to_ap_message_id has HEARTBEAT),
+#: so that configuring starts at once instead of on the autopilot's next 1 Hz beat.
+HEARTBEAT_REQUEST_S = 0.25
 ACK_TIMEOUT_S = 1.0
 ACK_RETRIES = 3
 CONNECT_HINT_S = 10.0
@@ -91,7 +96,13 @@ class Configurator:
     async def wait_for_heartbeat(self) -> eng.AutopilotProfile:
         """Wait for the autopilot's HEARTBEAT (hinting every 10 s); its mode profile."""
         started = next_hint = self.clock()
+        request = eng.command_long(self.link.mav, self.autopilot, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                                   mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+        next_request = started
         while self.vehicle.heartbeat_arrival is None:
+            if self.clock() >= next_request:
+                self.link.send(request)
+                next_request = self.clock() + HEARTBEAT_REQUEST_S
             await asyncio.sleep(POLL_S)
             if self.clock() >= next_hint + CONNECT_HINT_S:
                 next_hint = self.clock()
@@ -109,12 +120,13 @@ class Configurator:
     async def configure(self) -> float:
         """Ask for the flavour's streams (ATTITUDE at the loop rate, LOCAL_POSITION_NED for the
         altitude hold and always on ArduPilot); on ArduPilot read the thrust semantics; return
-        the ATTITUDE rate measured over :data:`RATE_MEASURE_S` [Hz]."""
+        the ATTITUDE rate measured over at least :data:`RATE_MEASURE_S` [Hz], the reads inside it."""
         rate = self.config.loop.rate_hz
         await self.read_version()
         await self.read_airframe()
         for request in self.profile.stream_requests(rate, self.config.thrust.mode):
             await self.request_interval(request.message_id, request.rate_hz)
+        measuring = (self.vehicle.attitude_count, self.clock())
         await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
         if self.profile.name == "ardupilot":
             await self.read_thrust_semantics()
@@ -123,7 +135,7 @@ class Configurator:
         await self.secure_hold_time()
         if self.profile.name == "px4":
             await self.check_px4_failsafes()
-        measured = await self.measure_attitude_rate()
+        measured = await self.measure_attitude_rate(*measuring)
         if measured == 0.0:
             log.error("no ATTITUDE from the autopilot: it must stream ATTITUDE on this link "
                       "(PX4: the MAVLink instance's mode, e.g. onboard); nothing will fly")
@@ -310,8 +322,8 @@ class Configurator:
         log.warning("no COMMAND_ACK for SET_MESSAGE_INTERVAL(%d) after %d tries", message_id, ACK_RETRIES)
         return False
 
-    async def measure_attitude_rate(self) -> float:
-        """ATTITUDE messages per second over :data:`RATE_MEASURE_S` [Hz]."""
-        start_count, start = self.vehicle.attitude_count, self.clock()
-        await asyncio.sleep(RATE_MEASURE_S)
+    async def measure_attitude_rate(self, start_count: int, start: float) -> float:
+        """ATTITUDE messages per second since ``start`` [Hz], over at least
+        :data:`RATE_MEASURE_S` (the parameter reads ran meanwhile)."""
+        await asyncio.sleep(max(0.0, start + RATE_MEASURE_S - self.clock()))
         return (self.vehicle.attitude_count - start_count) / (self.clock() - start)
