@@ -37,6 +37,8 @@ from ni_mav.link.codec import MavCodec
 from ni_mav.link.counters import LinkCounters
 from ni_mav.link.signing import enable_signing
 from sitl.commands import MessageHandler
+from sitl.link_node_status import PERIOD_S as LINK_STATUS_PERIOD_S
+from sitl.link_node_status import link_node_status_frame
 from sitl.streams import StreamSchedule
 from sitl.telemetry import ServerCounters, Telemetry
 from sitl.transport import Link, LinkSpec, make_link
@@ -113,6 +115,7 @@ class MavlinkServer:
         self._reboots_seen = simulation.reboots
         self._reported_mode = simulation.autopilot.custom_mode
         self._timing = _Timing()
+        self._next_link_status = 0.0
 
     # ----------------------------------------------------------------- lifecycle
     async def open(self) -> None:
@@ -182,6 +185,7 @@ class MavlinkServer:
             self.truth_log.record(self.sim)
         if not self.sim.offline:
             self._send_due_streams()
+            self._send_link_node_status()
             self._send_events()
 
     def _send_due_streams(self) -> None:
@@ -196,6 +200,30 @@ class MavlinkServer:
                     built[msg_id] = self.telemetry.build(msg_id)
                 if built[msg_id] is not None:       # e.g. RC_CHANNELS from PX4 without RC
                     self._send(channel, built[msg_id])
+
+    def _send_link_node_status(self) -> None:
+        """PX4: LINK_NODE_STATUS on every link once a second (:mod:`sitl.link_node_status`)."""
+        if self.sim.flavour.name != "px4" or self.sim.time < self._next_link_status:
+            return
+        self._next_link_status = self.sim.time + LINK_STATUS_PERIOD_S
+        for channel in self.channels:
+            if self._lost(channel):
+                continue
+            mav = channel.codec.mav
+            frame = link_node_status_frame(mav.seq, self.system_id, self.component_id,
+                                           int(self.sim.time * 1000.0), channel.counters.sent,
+                                           channel.counters.received, channel.counters.bad_crc)
+            mav.seq = (mav.seq + 1) % 256
+            self._write(channel, frame)
+
+    def _forward(self, source: Channel, message) -> None:
+        """Route another node's HEARTBEAT to the other links, as PX4's forwarding instances
+        (``mavlink start -f``, ``Mavlink::forward_message``) and ArduPilot's ``MAVLink_routing``
+        do with broadcast messages: a ground station's HEARTBEAT reaches the companion."""
+        data = bytes(message.get_msgbuf())
+        for channel in self.channels:
+            if channel is not source and not self._lost(channel):
+                self._write(channel, data)
 
     def _send_events(self) -> None:
         """STATUSTEXT of the autopilot's events, and ArduCopter's HEARTBEAT on a mode change."""
@@ -262,6 +290,8 @@ class MavlinkServer:
                 continue
             if message.get_type() == "HEARTBEAT" and message.type == mavlink.MAV_TYPE_GCS:
                 channel.gcs_heard = True
+            if message.get_type() == "HEARTBEAT":
+                self._forward(channel, message)
             try:
                 replies = self.handler.handle(message, channel.streams)
             except Exception:  # a bad message must never stop the vehicle

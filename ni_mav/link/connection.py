@@ -71,6 +71,8 @@ class MavlinkConnection:
                               signing_key=signing_key, require_signed=require_signed)
         self.recorder = recorder
         self.transport = None
+        #: Other nodes heard with a HEARTBEAT (their traffic counts as forwarded, not foreign).
+        self.known_nodes: set[tuple[int, int]] = set()
         self._queue: asyncio.Queue[Received] = asyncio.Queue(QUEUE_SIZE)
 
     @classmethod
@@ -107,7 +109,7 @@ class MavlinkConnection:
                 self.recorder(bytes(message.get_msgbuf()))
             source = self.identity.classify(message)
             if source is Source.FOREIGN:
-                self.counters.foreign += 1
+                self._count_other(message)
                 continue
             if source is Source.AUTOPILOT:
                 self.transport.set_peer(addr)
@@ -116,9 +118,28 @@ class MavlinkConnection:
             except asyncio.QueueFull:
                 self.counters.dropped += 1
 
+    def _count_other(self, message) -> None:
+        """Another node's traffic: ``forwarded`` once it has sent a HEARTBEAT (and is not us),
+        else ``foreign``."""
+        node = (message.get_srcSystem(), message.get_srcComponent())
+        if node == (self.identity.system_id, self.identity.component_id):
+            self.counters.foreign += 1          # claims to be us: spoofed, or looped back
+            return
+        if message.get_type() == "HEARTBEAT":
+            self.known_nodes.add(node)
+        if node in self.known_nodes:
+            self.counters.forwarded += 1
+        else:
+            self.counters.foreign += 1
+
     async def receive(self) -> Received:
         """The next accepted message (waits)."""
         return await self._queue.get()
+
+    @property
+    def can_send(self) -> bool:
+        """Whether a message would leave now (``udpin`` knows no peer until the autopilot spoke)."""
+        return self.transport is not None and getattr(self.transport, "peer", True) is not None
 
     def send(self, message) -> bool:
         """Encode, record and write one message; True when it left."""

@@ -16,10 +16,18 @@ class LinkCounters:
     bad_crc : int
         Parse errors: bad CRC, bad length, garbage bytes, truncated datagrams.
     unknown : int
-        Packets with a message id outside the dialect (their CRC cannot be checked), dropped.
+        Packets with a message id no dialect here knows (their CRC cannot be checked), dropped.
+    not_in_dialect : int
+        Normal traffic pymavlink cannot decode but the autopilots send: ``LINK_NODE_STATUS``
+        (PX4, 1 Hz) and ``EVENT`` (PX4 v1.14+), CRC-checked and ignored.
+    forwarded : int
+        Messages from other nodes of the network the autopilot forwards to us (a ground
+        station's HEARTBEAT, a camera, another companion): from a source that announced itself
+        with a HEARTBEAT, ignored. Normal: PX4 (with ``-f``) and ArduPilot forward a GCS's
+        HEARTBEAT at 1 Hz.
     foreign : int
-        Decoded messages from a system/component other than the configured autopilot (and not an
-        accepted upstream message), ignored.
+        Decoded messages from a source that never sent a HEARTBEAT, or that claims to be this
+        service (spoofing or a loop), and not an accepted upstream message: ignored.
     dropped : int
         Decoded but unusable messages (e.g. an ATTITUDE with non-finite or out-of-range angles),
         or messages lost to a full receive queue.
@@ -35,6 +43,8 @@ class LinkCounters:
     received: int = 0
     bad_crc: int = 0
     unknown: int = 0
+    not_in_dialect: int = 0
+    forwarded: int = 0
     foreign: int = 0
     dropped: int = 0
     sent: int = 0

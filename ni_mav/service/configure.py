@@ -100,7 +100,7 @@ class Configurator:
                                    mavlink.MAVLINK_MSG_ID_HEARTBEAT)
         next_request = started
         while self.vehicle.heartbeat_arrival is None:
-            if self.clock() >= next_request:
+            if self.clock() >= next_request and self.link.can_send:
                 self.link.send(request)
                 next_request = self.clock() + HEARTBEAT_REQUEST_S
             await asyncio.sleep(POLL_S)

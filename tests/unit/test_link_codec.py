@@ -97,9 +97,41 @@ def test_unknown_message_ids_are_counted_not_received():
     codec, counters = new_codec()
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     packet = bytearray(mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav))
-    packet[7:10] = (60000).to_bytes(3, "little")  # a message id no dialect defines
+    packet[7:10] = (33333).to_bytes(3, "little")  # a message id no dialect defines
     assert codec.decode(bytes(packet), whole_packets=True) == []
     assert counters.unknown == 1 and counters.received == 0
+
+
+def link_node_status_frame(seq: int = 0, crc_extra: int = 117) -> bytes:
+    """A MAVLink 2 LINK_NODE_STATUS (id 8, 36-byte payload) as PX4 sends it every second."""
+    from ni_mav.link.codec import x25crc
+
+    payload = bytes(36)
+    header = bytes([0xFD, len(payload), 0, 0, seq, 1, 1]) + (8).to_bytes(3, "little")
+    crc = x25crc(header[1:] + payload)
+    crc.accumulate(bytes([crc_extra]))
+    return header + payload + crc.crc.to_bytes(2, "little")
+
+
+def test_px4_link_node_status_is_normal_traffic_not_unknown():
+    codec, counters = new_codec()
+    assert codec.decode(link_node_status_frame(), whole_packets=True) == []
+    assert counters.not_in_dialect == 1 and counters.unknown == 0 and counters.bad_crc == 0
+
+
+def test_a_link_node_status_with_a_bad_crc_is_a_crc_error():
+    codec, counters = new_codec()
+    assert codec.decode(link_node_status_frame(crc_extra=118), whole_packets=True) == []
+    assert counters.bad_crc == 1 and counters.not_in_dialect == 0
+
+
+def test_current_mode_decodes():
+    from pymavlink.dialects.v20 import all as full
+
+    codec, _counters = new_codec()
+    mav = full.MAVLink(None, srcSystem=1, srcComponent=1)
+    packet = mav.current_mode_encode(0, 393216, 393216).pack(mav)
+    assert [m.get_type() for m in codec.decode(packet, True)] == ["CURRENT_MODE"]
 
 
 def test_ardupilot_messages_decode():

@@ -75,7 +75,8 @@ def test_udpin_replies_to_the_autopilot_not_to_intruders():
         assert replies[0].get_srcComponent() == 191
         assert intruder.received() == []
         counters = connection.counters
-        assert (counters.received, counters.foreign, counters.bad_crc) == (2, 1, 1)
+        # The intruder announced itself with a HEARTBEAT: it counts as another node (forwarded).
+        assert (counters.received, counters.forwarded, counters.foreign, counters.bad_crc) == (2, 1, 0, 1)
         assert (counters.sent, counters.send_failed) == (1, 1)
         connection.close()
 
