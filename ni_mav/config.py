@@ -22,7 +22,7 @@ from ni_mav.tomlreader import Table
 
 log = logging.getLogger(__name__)
 
-OUTPUT_MODES = ("actuator", "rates", "attitude")
+OUTPUT_MODES = ("auto", "actuator", "rates", "attitude")
 THRUST_MODES = ("hover", "fixed", "altitude")
 REFERENCE_MODES = ("fixed", "script", "mavlink")
 HANDOFFS = ("hold", "level", "stop")
@@ -107,7 +107,8 @@ class LinkConfig:
 class OutputConfig:
     """What the service sends (``SET_ACTUATOR_CONTROL_TARGET`` or ``SET_ATTITUDE_TARGET``)."""
 
-    mode: str = "actuator"
+    #: "auto": actuator where the autopilot accepts it (PX4 v1.13 and older), rates otherwise.
+    mode: str = "auto"
     rate_loop_p: tuple[float, float, float] = (0.15, 0.15, 0.2)
     max_rate: tuple[float, float, float] = tuple(np.deg2rad([220.0, 220.0, 200.0]))
     #: ArduPilot's rate-loop P (ATC_RAT_RLL_P, ATC_RAT_PIT_P, ATC_RAT_YAW_P), used instead of
@@ -263,7 +264,8 @@ def parse_config(root: Table, path: Path) -> Config:
     if link.autopilot == "ardupilot":
         from ni_mav.service.flavour import ArduPilotFlavour
 
-        ArduPilotFlavour().check_output_mode(output.mode, path)  # no actuator input on ArduPilot
+        if output.mode != "auto":
+            ArduPilotFlavour().check_output_mode(output.mode, path)  # no actuator input on ArduPilot
     return Config(
         source=path,
         airframe=airframe,
@@ -368,7 +370,7 @@ def _looks_like_connection(text: str) -> bool:
 
 
 def _parse_output(table: Table) -> OutputConfig:
-    mode = table.choice("mode", OUTPUT_MODES, "actuator")
+    mode = table.choice("mode", OUTPUT_MODES, "auto")
     from_file = "rate_loop_p" in table.data or "ardupilot_rate_loop_p" in table.data
     p = table.vector("rate_loop_p", positive=True, default=[0.15, 0.15, 0.2],
                      unit="normalised torque per rad/s")

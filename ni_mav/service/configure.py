@@ -92,6 +92,8 @@ class Configurator:
         self.airframe = config.airframe
         #: The rate-loop P gains the rates encoder assumes (read, or the config's).
         self.rate_loop_p = None
+        #: The output mode flown: ``[output] mode``, or what "auto" resolved to (read_version).
+        self.output_mode = config.output.mode
 
     async def wait_for_heartbeat(self) -> eng.AutopilotProfile:
         """Wait for the autopilot's HEARTBEAT (hinting every 10 s); its mode profile."""
@@ -113,7 +115,8 @@ class Configurator:
                             " and autopilot_component_id" if self.link.counters.foreign else "")
         profile = eng.profile_for(self.config.link.autopilot, self.vehicle.autopilot_type,
                                   self.config.safety.ardupilot_handoff_mode)
-        profile.check_output_mode(self.config.output.mode, self.config.source)  # ConfigError
+        if self.config.output.mode != "auto":
+            profile.check_output_mode(self.config.output.mode, self.config.source)  # ConfigError
         self.profile = profile
         return profile
 
@@ -130,7 +133,7 @@ class Configurator:
         await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
         if self.profile.name == "ardupilot":
             await self.read_thrust_semantics()
-        if self.config.output.mode == "rates":
+        if self.output_mode == "rates":
             await self.read_rate_gains()
         await self.secure_hold_time()
         if self.profile.name == "px4":
@@ -168,16 +171,33 @@ class Configurator:
         raw = self.vehicle.flight_sw_version
         if raw is None:
             log.warning("no AUTOPILOT_VERSION: autopilot version unknown")
+            self._resolve_auto_output(None)
             return None
         major, minor, patch = (raw >> 24) & 0xFF, (raw >> 16) & 0xFF, (raw >> 8) & 0xFF
         log.info("autopilot: %s v%d.%d.%d (AUTOPILOT_VERSION)", self.profile.name, major, minor, patch)
         self.version = major * 100 + minor
-        if self.profile.name == "px4" and self.version >= 114 and self.config.output.mode == "actuator":
+        self._resolve_auto_output(self.version)
+        if self.profile.name == "px4" and self.version >= 114 and self.output_mode == "actuator":
             raise ConfigError(self.config.source, "[output] mode", "actuator",
                               f"'rates' (or 'attitude') on PX4 v{major}.{minor}: PX4 v1.14+ has no "
                               "SET_ACTUATOR_CONTROL_TARGET input and answers OFFBOARD with "
                               "TEMPORARILY_REJECTED; 'actuator' needs PX4 v1.13 or older")
         return self.version
+
+    def _resolve_auto_output(self, version: int | None) -> None:
+        """``[output] mode = "auto"``: actuator on PX4 v1.13 and older (the NI law closes the whole
+        loop), rates on PX4 v1.14+, ArduPilot, or an autopilot whose version is unknown."""
+        if self.config.output.mode != "auto":
+            return
+        if self.profile.name == "px4" and version is not None and version < 114:
+            self.output_mode = "actuator"
+            why = f"PX4 v{version // 100}.{version % 100} takes SET_ACTUATOR_CONTROL_TARGET"
+        else:
+            self.output_mode = "rates"
+            why = ("ArduPilot has no actuator input" if self.profile.name == "ardupilot" else
+                   "PX4 v1.14+ has no actuator input" if version is not None else
+                   "the PX4 version is unknown, and every PX4 takes body rates")
+        log.info("[output] mode = \"auto\": %s (%s)", self.output_mode, why)
 
     async def read_airframe(self):
         """The vehicle's mixer (checked against the file) and hover throttle (module docstring)."""
@@ -227,7 +247,7 @@ class Configurator:
                                   "by hand, or autopilot_hold = \"warn\"")
             log.warning("%s = %g s read back from the vehicle", name, written)
         self.hold_time = plan.effective
-        if self.config.output.mode == "rates":
+        if self.output_mode == "rates":
             self.rate_ceiling = rate_ceiling(self.config.output.max_rate, plan.effective,
                                              safety.max_hold_excursion)
             log.info("rates mode: body rates clipped to %s deg/s (a rate held %g s turns the "

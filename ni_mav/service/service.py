@@ -127,7 +127,9 @@ class NiMavService:
         self.reference = make_reference(config.reference)
         self.thrust = make_thrust(config)
         self.autopilot = (config.link.autopilot_system_id, config.link.autopilot_component_id)
-        self.encoder = OutputEncoder(config.output.mode, config.airframe, config.output, self.link.mav,
+        # "auto" is resolved at configure (Configurator.output_mode); nothing is sent before.
+        provisional = "actuator" if config.output.mode == "auto" else config.output.mode
+        self.encoder = OutputEncoder(provisional, config.airframe, config.output, self.link.mav,
                                      *self.autopilot, clock=lambda: self.clock() - self.t0)
         self.machine = StateMachine(self.clock)
         self.notifier = notifier if notifier is not None else SystemdNotifier()
@@ -312,6 +314,7 @@ class NiMavService:
             return self._refuse_to_fly(exc)
         if self.configurator.rate_ceiling is not None:
             self.encoder.max_rate = self.configurator.rate_ceiling
+        self.encoder.mode = self.configurator.output_mode
         self.encoder.use_airframe(self.configurator.airframe)
         self.thrust = make_thrust(self.config, self.configurator.airframe)
         if self.profile.name == "ardupilot":

@@ -23,8 +23,7 @@ DEFAULT = load_config(default_config_path())
 
 def fly_with_a_gcs(autopilot: str, seconds: float):
     """Fly ``seconds`` while a ground station on the SITL's other link beats at 1 Hz."""
-    config = DEFAULT if autopilot == "px4" else DEFAULT.with_overrides(
-        output=type(DEFAULT.output)(mode="rates"))
+    config = DEFAULT                    # [output] mode = "auto"
     with running_sitl(autopilot=autopilot, truth_log=False) as vehicle:
         gcs = mavlink_client(vehicle.gcs_url)
         assert gcs.wait_heartbeat(timeout=10) is not None

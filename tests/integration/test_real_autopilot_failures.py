@@ -267,9 +267,13 @@ def test_offboard_is_requested_only_after_stream_before_s_of_setpoints(tmp_path)
 
 # ------------------------------------------------------------------ 6. PX4 v1.15 actuator
 def test_px4_v115_refuses_actuator_output_at_configure(tmp_path):
+    text = default_config_path().read_text().replace('\nmode = "auto"', '\nmode = "actuator"', 1)
+    config_path = tmp_path / "actuator.toml"
+    config_path.write_text(text.replace('file = "airframes/f450.toml"',
+                                        f'file = "{default_config_path().parent / "airframes/f450.toml"}"'))
     with running_sitl(extra_args=["--px4-version", "1.15"], truth_log=False) as vehicle:
         process = subprocess.run(
-            [sys.executable, "-m", "ni_mav", "run", str(default_config_path()), "--connect",
+            [sys.executable, "-m", "ni_mav", "run", str(config_path), "--connect",
              vehicle.companion_url, "--duration", "20"],
             capture_output=True, text=True, timeout=60)
     assert process.returncode == 2, process.stdout + process.stderr

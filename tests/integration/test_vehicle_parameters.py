@@ -94,3 +94,18 @@ def test_a_configured_rate_gain_overrides_the_vehicle_with_a_warning(caplog):
     warning = next(r for r in caplog.records if "overrides the vehicle's" in r.getMessage())
     assert warning.levelname == "WARNING" and "MC_ROLLRATE_P = 0.15" in warning.getMessage()
     assert tuple(flight.service.encoder.rate_p) == (0.2, 0.2, 0.25)
+
+
+@pytest.mark.parametrize("autopilot, args, flown", [
+    ("px4", [], "actuator"), ("px4", ["--px4-version", "1.15"], "rates"),
+    ("ardupilot", [], "rates")])
+def test_auto_output_mode_follows_the_autopilot(autopilot, args, flown, caplog):
+    assert DEFAULT.output.mode == "auto"
+    with caplog.at_level("INFO"):
+        with running_sitl(autopilot=autopilot, truth_log=False, extra_args=args) as vehicle:
+            flight = fly(DEFAULT, vehicle.companion_url, timeout=20,
+                         until=lambda s: engaged_for(s) > 0.5)
+    assert flight.reason == "condition met", flight.service.machine.history
+    assert f'[output] mode = "auto": {flown} (' in caplog.text
+    assert flight.service.encoder.mode == flown
+    assert flight.report.loop["failsafes"] == 0

@@ -152,7 +152,7 @@ def test_missing_required_gain(tmp_path):
     ("link", "component_id", 256, "an integer in [1, 255]"),
     ("link", "require_signed", "yes", "true or false"),
     ("link", "autopilot", "inav", "one of 'auto', 'px4', 'ardupilot'"),
-    ("output", "mode", "torque", "one of 'actuator', 'rates', 'attitude'"),
+    ("output", "mode", "torque", "one of 'auto', 'actuator', 'rates', 'attitude'"),
     ("output", "rate_loop_p", [0.15, 0.15], "3 finite positive numbers"),
     ("thrust", "fixed", 1.5, "a number in [0.0, 1.0]"),
     ("thrust", "altitude_kp", 0.0, "a number in (0.0"),

@@ -312,7 +312,7 @@ def test_px4_custom_mode_helpers_agree_with_the_flavour():
 def write_config(tmp_path, autopilot: str, mode: str):
     text = default_config_path().read_text()
     text = text.replace('autopilot = "auto"', f'autopilot = "{autopilot}"', 1)
-    text = text.replace('mode = "actuator"', f'mode = "{mode}"', 1)
+    text = text.replace('\nmode = "auto"', f'\nmode = "{mode}"', 1)     # [output] mode
     path = tmp_path / "ni.toml"
     path.write_text(text.replace('file = "airframes/f450.toml"',
                                  f'file = "{default_config_path().parent / "airframes/f450.toml"}"'))
@@ -322,6 +322,7 @@ def write_config(tmp_path, autopilot: str, mode: str):
 @pytest.mark.parametrize("autopilot, mode, refused", [
     ("ardupilot", "actuator", True), ("ardupilot", "rates", False), ("ardupilot", "attitude", False),
     ("px4", "actuator", False), ("auto", "actuator", False),   # auto: decided at the HEARTBEAT
+    ("ardupilot", "auto", False),                               # output auto: rates there
 ])
 def test_config_refuses_actuator_output_for_ardupilot(tmp_path, autopilot, mode, refused):
     path = write_config(tmp_path, autopilot, mode)
