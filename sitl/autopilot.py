@@ -206,6 +206,16 @@ class Autopilot(LandDetector):
         return FLIGHT_SW_VERSIONS[self.version]
 
     @property
+    def streams_current_mode(self) -> bool:
+        """PX4 v1.15 sends CURRENT_MODE on every navigation-state change; v1.13 does not."""
+        return self.version != "1.13"
+
+    @property
+    def intended_mode(self) -> int:
+        """``CURRENT_MODE.intended_custom_mode``: the main state (what was asked for)."""
+        return self.main_mode
+
+    @property
     def statustext_to_gcs_only(self) -> bool:
         """PX4 v1.14+ sends STATUSTEXT only on links where a ground station was heard."""
         return self.version != "1.13"

@@ -31,6 +31,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import all as mavlink_all
 from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.link.codec import MavCodec
@@ -245,6 +246,14 @@ class MavlinkServer:
             heartbeat = self.telemetry.heartbeat()
             for channel in self.channels:
                 self._send(channel, heartbeat)
+        if getattr(self.sim.autopilot, "streams_current_mode", False):
+            # PX4 v1.15 streams CURRENT_MODE (436) on every change of its navigation state,
+            # with the mode asked for (the main state) as intended_custom_mode
+            # (src/modules/mavlink/streams/CURRENT_MODE.hpp).
+            current = mavlink_all.MAVLink_current_mode_message(
+                0, int(mode), int(getattr(self.sim.autopilot, "intended_mode", mode)))
+            for channel in self.channels:
+                self._send(channel, current)
 
     def _send(self, channel: Channel, message) -> None:
         if self._lost(channel):

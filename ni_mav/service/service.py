@@ -442,7 +442,8 @@ class NiMavService:
         if not self._autopilot_offboard():
             self.timers.last_exit = now
             self.machine.go(State.STANDBY, f"autopilot left {self.profile.mode_name(self.profile.offboard_mode)} "
-                                           f"(now {self._mode_name()})")
+                                           f"(now {self._mode_name()}, from "
+                                           f"{self.vehicle.mode_source})")
             return self._standby(now, present)
         euler = self.vehicle.attitude.euler
         reference = self.reference.value(now, euler)

@@ -114,6 +114,10 @@ class VehicleView:
         self.flight_sw_version: int | None = None
         self.statustext: tuple[str, float] = ("", -1.0)
         self.stale_heartbeats = 0
+        #: What reported the last mode change ("HEARTBEAT" or "CURRENT_MODE"), and how many
+        #: CURRENT_MODE messages arrived.
+        self.mode_source = "HEARTBEAT"
+        self.current_mode_reports = 0
         self.refusal: ModeRefusal | None = None
         self._requested_mode: int | None = None
         self._requested_at = 0.0
@@ -130,12 +134,22 @@ class VehicleView:
         self.heartbeat_arrival = arrival
         self.base_mode = int(message.base_mode)
         self.autopilot_type = int(message.autopilot)
-        mode = int(message.custom_mode)
+        self._mode_report(int(message.custom_mode), arrival, "HEARTBEAT")
+
+    def _on_current_mode(self, message, arrival: float) -> None:
+        """PX4 v1.15's CURRENT_MODE (436), sent the moment the navigation state changes: the
+        mode without waiting for the next HEARTBEAT."""
+        self.current_mode_reports += 1
+        self._mode_report(int(message.custom_mode), arrival, "CURRENT_MODE")
+
+    def _mode_report(self, mode: int, arrival: float, source: str) -> None:
         wanted = self._requested_mode
         if wanted is not None and self._accepted_at is not None and mode != wanted \
                 and arrival - self._accepted_at < STALE_HEARTBEAT_S:
             self.stale_heartbeats += 1      # built before the accepted change: not evidence
             return
+        if mode != self.custom_mode:
+            self.mode_source = source
         self.custom_mode = mode
         if wanted is not None and self._accepted_at is not None:
             if mode != wanted:

@@ -109,3 +109,34 @@ def test_auto_output_mode_follows_the_autopilot(autopilot, args, flown, caplog):
     assert f'[output] mode = "auto": {flown} (' in caplog.text
     assert flight.service.encoder.mode == flown
     assert flight.report.loop["failsafes"] == 0
+
+
+def test_px4_v115_mode_change_is_learnt_from_current_mode():
+    """v1.15 streams CURRENT_MODE the moment its navigation state changes: a ground station's
+    switch to AUTO.LOITER ends ACTIVE within a round trip, not at the next HEARTBEAT."""
+    from ni_mav.service.testing import engaged_for as engaged
+
+    with running_sitl(truth_log=False, extra_args=["--px4-version", "1.15"]) as vehicle:
+        gcs = mavlink_client(vehicle.gcs_url)
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        switched = {}
+
+        def switch(service) -> None:
+            if "at" not in switched and engaged(service) > 1.0:
+                gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                          mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3,
+                                          0, 0, 0, 0)
+                switched["at"] = service.clock()
+            while gcs.recv_match(blocking=False) is not None:
+                pass
+
+        flight = fly(RATES, vehicle.companion_url, timeout=20, on_poll=switch,
+                     until=lambda s: "at" in switched and s.state is State.STANDBY)
+    assert flight.reason == "condition met", flight.service.machine.history
+    left = next(t for t in flight.service.machine.history
+                if t.old is State.ACTIVE and t.new is State.STANDBY)
+    assert "from CURRENT_MODE" in left.reason and "AUTO.LOITER" in left.reason
+    assert flight.service.vehicle.current_mode_reports >= 2
+    delay = left.time - switched["at"]
+    print(f"measured: PX4 v1.15 mode change to the service's STANDBY: {1000 * delay:.0f} ms")
+    assert delay < 0.1
