@@ -8,7 +8,6 @@ the vehicle, and reach ACTIVE within 2 s of starting.
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import pytest
