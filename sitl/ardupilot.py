@@ -164,6 +164,13 @@ class ArduCopterAutopilot(LandDetector):
 
     #: ArduPilot sends STATUSTEXT on every link.
     statustext_to_gcs_only = False
+    #: ArduCopter sends no CURRENT_MODE (its HEARTBEAT on a mode change does that job).
+    streams_current_mode = False
+
+    @property
+    def intended_mode(self) -> int:
+        """The mode asked for (ArduCopter has no separate main state): the current one."""
+        return self.custom_mode
 
     @property
     def flight_sw_version(self) -> int:
@@ -470,6 +477,16 @@ class ArduCopterAutopilot(LandDetector):
 
     def _event(self, now: float, severity: int, text: str) -> None:
         self._events.append(AutopilotEvent(now, severity, text[:50]))
+
+    def announce(self, now: float, severity: int, text: str) -> None:
+        """A STATUSTEXT of any length, in 50-character pieces (as ``GCS::send_text`` chunks it)."""
+        for start in range(0, len(text), 50):
+            self._events.append(AutopilotEvent(now, severity, text[start:start + 50]))
+
+    @property
+    def loop_period(self) -> float:
+        """The main loop's period [s], ``1 / SCHED_LOOP_RATE``: streams leave on this grid."""
+        return 1.0 / max(50.0, self.params["SCHED_LOOP_RATE"])
 
     # ----------------------------------------------------------------- parameters
     def _speed_limits(self) -> tuple[float, float]:

@@ -36,6 +36,8 @@ MOT_THST_HOVER     REAL32  vehicle   informative: hover throttle (the plant's tr
 FRAME_CLASS        INT8    1         informative: quad
 FRAME_TYPE         INT8    frame     informative: 0 plus, 1 X (the airframe's frame)
 SYSID_THISMAV      INT16   1         informative: the vehicle's system id
+SCHED_LOOP_RATE    INT16   400 Hz    live: the main loop; streams leave on its grid, and a
+                                     SET_MESSAGE_INTERVAL below one period is DENIED
 =================  ======  ========  =========================================================
 """
 
@@ -136,6 +138,7 @@ def arducopter_param_specs(airframe, guided_options: int, guided_timeout: float,
         ParamSpec("MOT_THST_HOVER", REAL32, float(airframe.hover_throttle)),
         *ardupilot_frame_param_specs(airframe),
         ParamSpec("SYSID_THISMAV", INT16, int(system_id)),
+        ParamSpec("SCHED_LOOP_RATE", INT16, 400),
     )
 
 

@@ -196,6 +196,17 @@ class MessageHandler:
             # PX4: MavlinkReceiver::set_message_interval returns PX4_ERROR for HEARTBEAT
             # (src/modules/mavlink/mavlink_receiver.cpp): MAV_RESULT_FAILED.
             return mavlink.MAV_RESULT_FAILED, []
+        if self.sim.flavour.name == "ardupilot" and interval_us > 0:
+            # ArduPilot keeps whole milliseconds and refuses an interval shorter than its main
+            # loop (GCS_MAVLINK::set_message_interval / cap_message_interval: at SCHED_LOOP_RATE
+            # 400, 400 and 500 Hz are DENIED, 333 Hz is accepted), with a STATUSTEXT.
+            interval_ms = int(interval_us // 1000)
+            if interval_ms * 1e-3 < self.sim.autopilot.loop_period - 1e-9:
+                self.sim.autopilot.announce(self.sim.time, mavlink.MAV_SEVERITY_WARNING,
+                                            f"Requested rate for message ID {msg_id} too fast. "
+                                            "Increase SCHED_LOOP_RATE")
+                return mavlink.MAV_RESULT_DENIED, []
+            interval_us = interval_ms * 1000.0
         if not streams.set_interval(msg_id, interval_us, self.sim.time):
             return mavlink.MAV_RESULT_UNSUPPORTED, []
         return mavlink.MAV_RESULT_ACCEPTED, []

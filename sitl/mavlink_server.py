@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -117,6 +118,7 @@ class MavlinkServer:
         self._reported_mode = simulation.autopilot.custom_mode
         self._timing = _Timing()
         self._next_link_status = 0.0
+        self._last_loop_tick = -1
 
     # ----------------------------------------------------------------- lifecycle
     async def open(self) -> None:
@@ -191,6 +193,15 @@ class MavlinkServer:
 
     def _send_due_streams(self) -> None:
         now = self.sim.time
+        period = getattr(self.sim.autopilot, "loop_period", None)
+        if period is not None:
+            # ArduPilot sends from its main loop: on a SCHED_LOOP_RATE grid (2.5 ms at 400 Hz),
+            # so 250 Hz ATTITUDE leaves with 2.5 and 5 ms gaps (seen on ArduCopter SITL).
+            tick = math.floor(now / period + 1e-9)
+            if tick == self._last_loop_tick:
+                return
+            self._last_loop_tick = tick
+            now = tick * period
         stalled = self.sim.fault.attitude_stalled
         built: dict[int, object] = {}
         for channel in self.channels:

@@ -128,7 +128,12 @@ class Configurator:
         await self.read_version()
         await self.read_airframe()
         for request in self.profile.stream_requests(rate, self.config.thrust.mode):
-            await self.request_interval(request.message_id, request.rate_hz)
+            accepted = await self.request_interval(request.message_id, request.rate_hz)
+            if not accepted and request.message_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+                log.warning("the autopilot refused ATTITUDE at %.0f Hz%s", request.rate_hz,
+                            " (ArduPilot streams at most at SCHED_LOOP_RATE, 400 Hz by default, "
+                            "and refuses an interval shorter than one loop: lower [loop] rate_hz "
+                            "or raise SCHED_LOOP_RATE)" if self.profile.name == "ardupilot" else "")
         measuring = (self.vehicle.attitude_count, self.clock())
         await self.request_interval(mavlink.MAVLINK_MSG_ID_RC_CHANNELS, RC_RATE_HZ)
         if self.profile.name == "ardupilot":

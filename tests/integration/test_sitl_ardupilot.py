@@ -246,3 +246,43 @@ def test_sitl_vehicle_fixture_takes_the_autopilot_option(sitl_vehicle):
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
     assert "ardupilot autopilot" in sitl_vehicle.output[0]
     conn.close()
+
+
+# --------------------------------------------------------------- the 400 Hz main-loop grid
+def attitude_gaps_ms(client, count: int) -> list[int]:
+    stamps = []
+    while len(stamps) < count:
+        message = wait_message(client, "ATTITUDE", 2.0)
+        assert message is not None
+        stamps.append(int(message.time_boot_ms))
+    return [b - a for a, b in zip(stamps, stamps[1:])]
+
+
+def test_ardupilot_streams_on_its_400_hz_loop_and_refuses_faster():
+    """250 Hz ATTITUDE leaves on ArduCopter's 2.5 ms loop grid (gaps 2.5/5 ms, mean 4 ms, as seen
+    on ArduCopter SITL); 400 and 500 Hz are DENIED with "... too fast. Increase
+    SCHED_LOOP_RATE"; 333 Hz (3 ms) is accepted."""
+    with running_sitl(autopilot="ardupilot", truth_log=False) as vehicle:
+        client = mavlink_client(vehicle.gcs_url)
+        assert client.wait_heartbeat(timeout=10) is not None
+        ack = send_command(client, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                           mavlink.MAVLINK_MSG_ID_ATTITUDE, 4000)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        gaps = attitude_gaps_ms(client, 401)[50:]          # after the first due times settle
+        texts = []
+        for hz in (400, 500):
+            ack = send_command(client, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                               mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e6 / hz)
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_DENIED, hz
+            for _ in range(2):
+                text = wait_message(client, "STATUSTEXT", 2.0)
+                texts.append(text.text if text is not None else "")
+        ack = send_command(client, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                           mavlink.MAVLINK_MSG_ID_ATTITUDE, 1e6 / 333.0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+    print(f"measured: ArduCopter 250 Hz ATTITUDE gaps {sorted(set(gaps))} ms, "
+          f"mean {np.mean(gaps):.3f} ms")
+    assert set(gaps) <= {2, 3, 5} and {5} < set(gaps)
+    assert np.mean(gaps) == pytest.approx(4.0, abs=0.05)
+    joined = "".join(texts)
+    assert "Requested rate for message ID 30 too fast. Increase SCHED_LOOP_RATE" in joined
