@@ -167,6 +167,9 @@ class ArduCopterAutopilot(LandDetector):
     #: ArduCopter sends no CURRENT_MODE (its HEARTBEAT on a mode change does that job).
     streams_current_mode = False
 
+    def note_onboard_heartbeat(self, now: float) -> None:
+        """ArduCopter says nothing when a companion's HEARTBEAT stops (PX4 does)."""
+
     @property
     def intended_mode(self) -> int:
         """The mode asked for (ArduCopter has no separate main state): the current one."""

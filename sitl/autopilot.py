@@ -53,7 +53,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from ni_mav.airframe import Airframe
 from ni_mav.control.angles import quaternion_to_euler
 from ni_mav.control.px4_cascade import Px4Cascade
-from ni_mav.modes import (PX4_HOLD, PX4_OFFBOARD, Px4MainMode, px4_custom_mode, px4_decode,
+from ni_mav.modes import (PX4_HOLD, PX4_MANUAL, PX4_OFFBOARD, Px4MainMode, px4_custom_mode, px4_decode,
                           px4_mode_name)
 from sitl import px4_failsafe as fs
 from sitl.ardupilot_params import ParameterStore
@@ -153,6 +153,9 @@ class Autopilot(LandDetector):
                                      on_change=self._on_param_change)
         self.params.set("COM_OF_LOSS_T", config.offboard_loss_timeout)
         self.armed = False
+        self._preflight_passed = True
+        self._onboard_heartbeat: float | None = None
+        self._onboard_lost = False
         self.custom_mode = PX4_HOLD         # the navigation state (HEARTBEAT.custom_mode)
         self.main_mode = PX4_HOLD           # the main state (what was asked for)
         self.failsafe: str | None = None    # "rc" or "offboard" while one holds OFFBOARD off
@@ -176,10 +179,16 @@ class Autopilot(LandDetector):
         """Power on at ``now`` [s] in the configured start condition.
 
         ``start = "hover"``: armed, HOLD at the current position (as after a take-off).
-        ``start = "ground"``: disarmed, HOLD.
+        ``start = "ground"``: disarmed in MANUAL, as PX4's SITL boots: arming is denied until the
+        preflight checks pass ``SITL_PREFLIGHT_S`` (12 s, as seen on PX4 v1.13 + jMAVSim) after
+        boot ("Preflight: GPS fix too low"; in MANUAL without RC "Arming denied! manual control
+        lost"), and then, without RC, PX4 switches itself to AUTO.LOITER.
         """
         self._reset(now, state)
         self.armed = self.config.start == "hover"
+        self._preflight_passed = self.armed
+        if not self.armed:
+            self.custom_mode = self.main_mode = PX4_MANUAL
         self._event(now, mavlink.MAV_SEVERITY_INFO, "SITL autopilot ready")
 
     def reboot(self, now: float, state) -> None:
@@ -250,6 +259,12 @@ class Autopilot(LandDetector):
         if arm == self.armed:
             return mavlink.MAV_RESULT_ACCEPTED
         if arm:
+            if not self._preflight_passed and not force:
+                self._event(now, mavlink.MAV_SEVERITY_CRITICAL, "Preflight: GPS fix too low")
+                return mavlink.MAV_RESULT_DENIED
+            if self.custom_mode == PX4_MANUAL and not self.rc.present and not force:
+                self._event(now, mavlink.MAV_SEVERITY_CRITICAL, "Arming denied! manual control lost")
+                return mavlink.MAV_RESULT_DENIED
             if self.custom_mode == PX4_OFFBOARD and not force and self.stream.is_lost(now):
                 self._event(now, mavlink.MAV_SEVERITY_CRITICAL, "Arming denied: no offboard signal")
                 return mavlink.MAV_RESULT_DENIED
@@ -341,6 +356,8 @@ class Autopilot(LandDetector):
             (roll, pitch, yaw) from the attitude estimator model [rad].
         """
         self._update_land_detector(now, bool(state.landed))
+        self._update_preflight(now)
+        self._update_onboard_link(now)
         self._step_dt = min(max(now - self._last_step, 0.0), 0.1) if self._last_step is not None \
             else self.period
         self._last_step = now
@@ -358,7 +375,32 @@ class Autopilot(LandDetector):
             self.motors = self._fly(state, np.asarray(gyro_measured, dtype=float), attitude)
         return self.motors
 
+    def note_onboard_heartbeat(self, now: float) -> None:
+        """A HEARTBEAT of an onboard controller (MAV_TYPE_ONBOARD_CONTROLLER) arrived."""
+        if self._onboard_lost:
+            self._event(now, mavlink.MAV_SEVERITY_INFO, "Onboard controller regained")
+        self._onboard_lost = False
+        self._onboard_heartbeat = now
+
     # ----------------------------------------------------------------- internals
+    def _update_preflight(self, now: float) -> None:
+        """Preflight checks pass SITL_PREFLIGHT_S after boot; MANUAL without RC then becomes
+        AUTO.LOITER (PX4 leaves a mode it cannot fly)."""
+        if self._preflight_passed or now - self.boot_time < self.params["SITL_PREFLIGHT_S"]:
+            return
+        self._preflight_passed = True
+        if self.main_mode == PX4_MANUAL and not self.rc.present:
+            self.main_mode = PX4_HOLD
+
+    def _update_onboard_link(self, now: float) -> None:
+        """Commander: no onboard-controller HEARTBEAT for COM_OBC_LOSS_T -> "Connection to
+        mission computer lost" (CRITICAL), once (src/modules/commander/Commander.cpp)."""
+        heard = self._onboard_heartbeat
+        if heard is not None and not self._onboard_lost \
+                and now - heard > self.params["COM_OBC_LOSS_T"]:
+            self._onboard_lost = True
+            self._event(now, mavlink.MAV_SEVERITY_CRITICAL, "Connection to mission computer lost")
+
     def _fly(self, state, gyro: np.ndarray, attitude: np.ndarray) -> np.ndarray:
         if self.custom_mode == PX4_OFFBOARD and self.setpoint is not None:
             return self._fly_offboard(self.setpoint, gyro, attitude)

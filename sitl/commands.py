@@ -113,7 +113,7 @@ class MessageHandler:
             "PING": self._ping,
             "REQUEST_DATA_STREAM": self._request_data_stream,
             "SETUP_SIGNING": self._setup_signing,
-            "HEARTBEAT": lambda msg, streams: Replies([]),
+            "HEARTBEAT": self._heartbeat,
         }
         self._commands = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
@@ -267,6 +267,13 @@ class MessageHandler:
         return Replies([self._ack(msg, mavlink.MAVLINK_MSG_ID_SET_MODE, result), *extra])
 
     # ----------------------------------------------------------------- parameters
+    def _heartbeat(self, msg, streams) -> Replies:
+        """An onboard controller's HEARTBEAT keeps PX4's mission-computer link alive."""
+        note = getattr(self.sim.autopilot, "note_onboard_heartbeat", None)
+        if note is not None and msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER:
+            note(self.sim.time)
+        return Replies([])
+
     def _param_request_list(self, msg, streams) -> Replies:
         if not self._for_us(msg):
             return Replies([], handled=False)

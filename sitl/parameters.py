@@ -50,6 +50,8 @@ def px4_param_specs(version: str, airframe, system_id: int) -> tuple[ParamSpec, 
         ParamSpec("MC_ROLLRATE_P", REAL32, 0.15),
         ParamSpec("MC_PITCHRATE_P", REAL32, 0.15),
         ParamSpec("MC_YAWRATE_P", REAL32, 0.2),
+        ParamSpec("COM_OBC_LOSS_T", REAL32, 5.0),           # onboard-controller loss [s]
+        ParamSpec("SITL_PREFLIGHT_S", REAL32, 12.0),        # boot -> preflight checks pass [s]
         ParamSpec("SITL_RC_PRESENT", INT32, RC_PARAM_DEFAULTS["px4"]["SITL_RC_PRESENT"]),
         ParamSpec("SITL_RC_THROTTLE", REAL32, RC_PARAM_DEFAULTS["px4"]["SITL_RC_THROTTLE"]),
     )

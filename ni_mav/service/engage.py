@@ -91,6 +91,9 @@ class EngageInputs:
         Since the last ARM/OFFBOARD request (infinite if none).
     last_refused : bool
         The autopilot answered the last request with a refusal.
+    armed_by_last_request : bool
+        The last request was ARM and the autopilot accepted it: the vehicle is armed (its
+        HEARTBEAT may say so up to a second later) and the mode request may follow at once.
     """
 
     streaming_for: float
@@ -99,6 +102,7 @@ class EngageInputs:
     since_exit: float
     since_request: float
     last_refused: bool = False
+    armed_by_last_request: bool = False
 
 
 def next_request(engage, reengage_delay: float, inputs: EngageInputs) -> Request | None:
@@ -114,13 +118,13 @@ def next_request(engage, reengage_delay: float, inputs: EngageInputs) -> Request
     if engage.mode != "auto":
         return None
     retry_after = min(REFUSED_RETRY_S, engage.request_timeout) if inputs.last_refused \
-        else engage.request_timeout
+        else 0.0 if inputs.armed_by_last_request else engage.request_timeout
     ready = (inputs.streaming_for >= engage.stream_before
              and inputs.clear_for >= reengage_delay
              and inputs.since_exit >= reengage_delay
              and inputs.since_request >= retry_after)
     if not ready:
         return None
-    if not inputs.armed:
+    if not (inputs.armed or inputs.armed_by_last_request):
         return Request.ARM if engage.arm else None
     return Request.OFFBOARD

@@ -510,7 +510,8 @@ class NiMavService:
             armed=eng.is_armed(self.vehicle.base_mode), clear_for=self.monitor.clear_for(now),
             since_exit=_since(now, self.timers.last_exit),
             since_request=_since(now, self.timers.last_request),
-            last_refused=self._last_request_refused())
+            last_refused=self._last_request_refused(),
+            armed_by_last_request=self._last_arm_accepted())
         request = eng.next_request(self.config.engage, self.config.safety.reengage_delay, inputs)
         if request is eng.Request.ARM:
             log.info("arming the vehicle")
@@ -525,6 +526,13 @@ class NiMavService:
             self.timers.last_request_command = (eng.MAV_CMD_COMPONENT_ARM_DISARM if request is eng.Request.ARM
                                                 else eng.MAV_CMD_DO_SET_MODE)
             self.counters.requests += 1
+
+    def _last_arm_accepted(self) -> bool:
+        if self.timers.last_request is None \
+                or self.timers.last_request_command != eng.MAV_CMD_COMPONENT_ARM_DISARM:
+            return False
+        ack = self.vehicle.ack_since(eng.MAV_CMD_COMPONENT_ARM_DISARM, self.timers.last_request)
+        return ack is not None and ack.accepted
 
     def _last_request_refused(self) -> bool:
         if self.timers.last_request is None:

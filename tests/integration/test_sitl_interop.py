@@ -14,14 +14,16 @@ import os
 import pytest
 
 from ni_mav.modes import PX4_HOLD
-from sitl.testing import running_sitl
+from sitl.testing import PX4_COMPANION_SETUP, running_sitl
 
 pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")
 def vehicle():
-    with running_sitl(start="ground", truth_log=False) as sitl:
+    # Preflight checks passed at boot (PX4's own take ~12 s: tests/integration/test_px4_boot.py).
+    with running_sitl(start="ground", truth_log=False,
+                      params={**PX4_COMPANION_SETUP, "SITL_PREFLIGHT_S": 0.0}) as sitl:
         yield sitl
 
 

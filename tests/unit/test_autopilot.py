@@ -9,7 +9,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ni_mav.airframe import Airframe
 from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.control.px4_cascade import Px4Cascade
-from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, PX4_STABILIZED, Px4MainMode, px4_custom_mode
+from ni_mav.modes import (PX4_HOLD, PX4_MANUAL, PX4_OFFBOARD, PX4_STABILIZED, Px4MainMode,
+                          px4_custom_mode)
 from sitl.autopilot import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST,
                             IGNORE_YAW_RATE, Autopilot)
 from sitl import px4_failsafe as fs
@@ -85,14 +86,46 @@ def test_disarm_in_air_needs_force(airframe):
     assert np.all(autopilot.step(0.03, hover_state(), np.zeros(3), np.zeros(3)) == 0.0)
 
 
-def test_arm_and_disarm_on_the_ground(airframe):
+def test_ground_boot_is_manual_and_unarmable_until_the_preflight_checks_pass(airframe):
+    """PX4's SITL boots in MANUAL, denies arming for ~12 s, then (no RC) goes to AUTO.LOITER."""
     autopilot = make_autopilot(airframe, "ground")
     ground = hover_state(0.0, landed=True)
-    assert autopilot.handle_arm(0.1, arm=True) == mavlink.MAV_RESULT_ACCEPTED
-    idle = autopilot.step(0.101, ground, np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_MANUAL
+    assert autopilot.handle_arm(0.1, arm=True) == mavlink.MAV_RESULT_DENIED
+    assert "Preflight: GPS fix too low" in event_texts(autopilot)
+    autopilot.step(11.9, ground, np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_MANUAL
+    autopilot.step(12.1, ground, np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_HOLD
+    assert autopilot.handle_arm(12.2, arm=True) == mavlink.MAV_RESULT_ACCEPTED
+    idle = autopilot.step(12.201, ground, np.zeros(3), np.zeros(3))
     assert np.all(idle > 0.0) and np.all(idle < airframe.hover_throttle)
-    assert autopilot.handle_arm(0.2, arm=False) == mavlink.MAV_RESULT_ACCEPTED
+    assert autopilot.handle_arm(12.3, arm=False) == mavlink.MAV_RESULT_ACCEPTED
     assert "Armed" in event_texts(autopilot)
+
+
+def test_manual_without_sticks_cannot_arm(airframe):
+    autopilot = make_autopilot(airframe, "ground", params={"SITL_PREFLIGHT_S": 0.0,
+                                                          "SITL_RC_PRESENT": 1})
+    autopilot.step(0.01, hover_state(0.0, landed=True), np.zeros(3), np.zeros(3))
+    assert autopilot.custom_mode == PX4_MANUAL                      # with RC it stays MANUAL
+    assert autopilot.params.set("SITL_RC_PRESENT", 0)
+    assert autopilot.handle_arm(0.1, arm=True) == mavlink.MAV_RESULT_DENIED
+    assert "Arming denied! manual control lost" in event_texts(autopilot)
+
+
+def test_mission_computer_loss_and_return_are_announced(airframe):
+    autopilot = make_autopilot(airframe)
+    state = hover_state()
+    autopilot.note_onboard_heartbeat(1.0)
+    autopilot.step(5.9, state, np.zeros(3), np.zeros(3))
+    assert "Connection to mission computer lost" not in event_texts(autopilot)
+    autopilot.step(6.1, state, np.zeros(3), np.zeros(3))
+    assert "Connection to mission computer lost" in event_texts(autopilot)
+    autopilot.step(7.0, state, np.zeros(3), np.zeros(3))
+    assert event_texts(autopilot) == []                             # said once
+    autopilot.note_onboard_heartbeat(7.5)
+    assert "Onboard controller regained" in event_texts(autopilot)
 
 
 # ------------------------------------------------------------------------------ OFFBOARD entry
