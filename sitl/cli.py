@@ -231,7 +231,7 @@ async def serve(args, config, specs, signing_key) -> int:
 
 def _autopilot_name(simulation) -> str:
     version = getattr(simulation.autopilot, "version", None)
-    return simulation.flavour.name + (f" v{version}" if version else "")
+    return simulation.flavour.name + (f" {version}" if version else "")
 
 
 def _summary_line(summary: dict) -> str:

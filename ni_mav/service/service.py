@@ -20,6 +20,7 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Callable
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.control.prefilter import build_attitude_controller
@@ -320,7 +321,7 @@ class NiMavService:
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
         if self.configurator.rate_loop_p is not None:
-            self.encoder.rate_p = tuple(self.configurator.rate_loop_p)
+            self.encoder.rate_p = np.asarray(self.configurator.rate_loop_p, dtype=float)
         self.vehicle.take_reboot()
         self.timers.streaming_since = None
         self.machine.go(State.STANDBY, f"ATTITUDE at {self.attitude_rate_hz:.0f} Hz "

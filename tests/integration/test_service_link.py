@@ -98,7 +98,9 @@ def test_spoofed_systems_and_garbage_are_ignored_and_counted():
     assert_flew_undisturbed(flight)
     counters = flight.report.link
     assert intruder.sent["foreign"] > 150 and intruder.sent["garbage"] > 30
-    assert_counted(counters["foreign"], intruder.sent["foreign"])
+    # Each intruder announces itself with a HEARTBEAT, so after its first one its traffic counts
+    # as another node's (forwarded); either way it is ignored.
+    assert_counted(counters["foreign"] + counters["forwarded"], intruder.sent["foreign"])
     assert counters["bad_crc"] >= intruder.sent["garbage"] * 0.9
     assert counters["dropped"] == 0
     # The spoofed wild attitude never reached the controller: the tilt stayed small.

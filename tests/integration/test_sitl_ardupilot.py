@@ -244,7 +244,7 @@ def test_sitl_vehicle_fixture_takes_the_autopilot_option(sitl_vehicle):
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.custom_mode == Mode.STABILIZE and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
-    assert "ardupilot autopilot" in sitl_vehicle.output[0]
+    assert "ardupilot 4.5 autopilot" in sitl_vehicle.output[0]
     conn.close()
 
 
