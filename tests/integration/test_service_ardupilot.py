@@ -242,7 +242,9 @@ def test_px4_rates_step_measured_the_same_way(tmp_path):
     assert flight.reason == "condition met", flight.service.machine.history
     assert flight.service.profile.name == "px4" and flight.report.loop["failsafes"] == 0
     assert_tracked(step_metrics(flight, np.load(tmp_path / "truth.npz")))
-    assert flight.service.encoder.rate_p.tolist() == list(DEFAULT.output.rate_loop_p)
+    # Read from the vehicle (MC_*RATE_P, float32 on the wire): PX4's defaults, the config's fallback.
+    assert flight.service.encoder.rate_p.tolist() == pytest.approx(list(DEFAULT.output.rate_loop_p),
+                                                                   abs=1e-6)
 
 
 def test_leaving_guided_nogps_stops_the_ni_output(tmp_path):
