@@ -20,7 +20,8 @@ from ni_mav.airframe import Airframe
 from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, Px4AutoSubMode, Px4MainMode
 from sitl.config import default_sitl_config_path, load_sitl_config
-from sitl.testing import collect, mavlink_client, running_sitl, send_command, wait_message
+from sitl.testing import (PX4_COMPANION_SETUP, collect, mavlink_client, running_sitl, send_command,
+                          wait_message)
 from sitl.truth_log import load_truth_log
 
 pytestmark = pytest.mark.integration
@@ -339,7 +340,8 @@ def test_faults_attitude_stall_reboot_and_packet_loss_on_one_link():
 # ------------------------------------------------------------------------------ signing
 def test_signing_key_means_signed_only_operation_from_the_start():
     key = bytes(range(1, 33))
-    with running_sitl(signing_key=key, start="ground", truth_log=False) as sitl:
+    with running_sitl(signing_key=key, start="ground", truth_log=False,
+                      params={**PX4_COMPANION_SETUP, "SITL_PREFLIGHT_S": 0.0}) as sitl:
         unsigned = mavlink_client(sitl.companion_url, source_system=1, source_component=COMPANION)
         hb = unsigned.wait_heartbeat(timeout=5)
         assert hb.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED            # the vehicle signs
