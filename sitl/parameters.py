@@ -44,8 +44,8 @@ def px4_param_specs(version: str, airframe, system_id: int) -> tuple[ParamSpec, 
         ParamSpec("MPC_LAND_SPEED", REAL32, 0.7),           # AUTO.LAND descent [m/s]
         ParamSpec("MPC_Z_VEL_MAX_UP", REAL32, 3.0),         # POSCTL/ALTCTL stick climb [m/s]
         ParamSpec("MPC_Z_VEL_MAX_DN", REAL32, 1.0),         # POSCTL/ALTCTL stick descent [m/s]
-        ParamSpec("MC_ROLL_P", REAL32, 4.0),
-        ParamSpec("MC_PITCH_P", REAL32, 4.0),
+        ParamSpec("MC_ROLL_P", REAL32, 6.5),                # v1.13-v1.15 defaults
+        ParamSpec("MC_PITCH_P", REAL32, 6.5),
         ParamSpec("MC_YAW_P", REAL32, 2.8),
         ParamSpec("MC_ROLLRATE_P", REAL32, 0.15),
         ParamSpec("MC_PITCHRATE_P", REAL32, 0.15),

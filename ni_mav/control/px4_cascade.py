@@ -35,8 +35,10 @@ from ni_mav.control.angles import (
     quaternion_to_rotation,
 )
 
-#: PX4 defaults (parameter reference, 2025): MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s].
-PX4_ATTITUDE_P = (4.0, 4.0, 2.8)
+#: PX4 v1.13-v1.15 defaults (src/modules/mc_att_control/mc_att_control_params.c:
+#: PARAM_DEFINE_FLOAT(MC_ROLL_P, 6.5f), MC_PITCH_P 6.5, MC_YAW_P 2.8) [1/s]. Later PX4 lowered
+#: roll and pitch to 4.0; 6.5 is what the PX4 versions users fly (and the SITL emulates) ship.
+PX4_ATTITUDE_P = (6.5, 6.5, 2.8)
 #: MC_YAW_WEIGHT: share of the yaw error kept in the full attitude command.
 PX4_YAW_WEIGHT = 0.4
 #: MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [deg/s].

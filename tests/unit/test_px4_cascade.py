@@ -6,6 +6,7 @@ import pytest
 from ni_mav.control.angles import euler_to_quaternion, quaternion_conjugate, quaternion_multiply
 from ni_mav.control.px4_cascade import (
     AttitudeControl,
+    PX4_ATTITUDE_P,
     PX4_RATE_MAX_DPS,
     Px4Cascade,
     RateControl,
@@ -24,7 +25,7 @@ def q_euler(roll_deg=0.0, pitch_deg=0.0, yaw_deg=0.0):
 
 # ------------------------------------------------------------------ attitude stage
 @pytest.mark.parametrize("axis, angle_deg, gain", [
-    (0, 10.0, 4.0), (0, -25.0, 4.0), (1, 10.0, 4.0), (1, -30.0, 4.0),
+    (0, 10.0, 6.5), (0, -25.0, 6.5), (1, 10.0, 6.5), (1, -30.0, 6.5),     # PX4 v1.13-v1.15 MC_ROLL_P
 ])
 def test_tilt_rate_setpoint_is_2_sin_half_angle_times_p(axis, angle_deg, gain):
     setpoint = np.zeros(3)
@@ -50,7 +51,7 @@ def test_yaw_rate_setpoint_uses_the_weighted_yaw_error(yaw_deg):
 def test_rate_setpoint_saturates_at_mc_rate_max(setpoint_deg, axis):
     rate = AttitudeControl().update(LEVEL, q_euler(*setpoint_deg))
     limit = np.deg2rad(PX4_RATE_MAX_DPS[axis])
-    unclipped_gain = (4.0, 4.0, 2.8 / 0.4)[axis]
+    unclipped_gain = (PX4_ATTITUDE_P[0], PX4_ATTITUDE_P[1], PX4_ATTITUDE_P[2] / 0.4)[axis]
     weight = 0.4 if axis == 2 else 1.0
     unclipped = 2.0 * np.sin(weight * np.deg2rad(abs(setpoint_deg[axis])) / 2.0) * unclipped_gain
     assert unclipped > limit  # the case really is beyond the limit
