@@ -390,7 +390,7 @@ class ArduCopterAutopilot(LandDetector):
     def _fly_to(self, q_target, feed_forward, throttle: float, gyro, attitude) -> np.ndarray:
         """Angle P (+ body-rate feed-forward) -> rate PID -> mixer."""
         q_body = euler_to_quaternion(attitude)
-        rates = self.cascade.angle_control.update(q_body, q_target, gyro) + feed_forward
+        rates = self.cascade.shaped_rate_target(q_body, q_target, gyro) + feed_forward
         torque = self.cascade.update_rates(rates, gyro)
         self.attitude_target = np.asarray(q_target, dtype=float)
         self.target = AttitudeTargetReport(quaternion_to_euler(q_target), rates, throttle)

@@ -17,9 +17,11 @@ A re-implementation of the maths of ArduCopter's ``AC_AttitudeControl``,
   ``FLTD``), D on the (filtered) *error*, I clamped at ``IMAX`` and frozen while the output is
   saturated unless it shrinks the integrator.
 
-Left out: input shaping and rate feed-forward (``ATC_INPUT_TC``, ``ATC_RATE_FF_ENAB``; the
-reference is used as the attitude target directly), PD/slew limiters (``SMAX``, default off),
-throttle-mix handling. This module uses the gyro: it is a baseline, never part of the NI path.
+* Input shaping with rate feed-forward (``ATC_INPUT_TC`` 0.15 s, ``ATC_RATE_FF_ENAB`` 1,
+  :mod:`ni_mav.control.ardupilot_input_shaping`): the attitude target walks to the set-point
+  acceleration-limited, and its angular velocity is fed forward to the rate loop.
+
+Left out: PD/slew limiters (``SMAX``, default off), throttle-mix handling. This module uses the gyro: it is a baseline, never part of the NI path.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from ni_mav.control.angles import (
     quaternion_to_rotation,
     wrap_pi,
 )
+from ni_mav.control.ardupilot_input_shaping import ARDUPILOT_INPUT_TC, InputShaper
 from ni_mav.control.px4_cascade import as_vector3, require_gyro
 
 #: ATC_ANG_RLL_P, ATC_ANG_PIT_P, ATC_ANG_YAW_P [1/s].
@@ -383,8 +386,10 @@ class ArduPilotCascade:
                  rate_d=ARDUPILOT_RATE_D, integrator_max=ARDUPILOT_RATE_IMAX,
                  filter_target_hz=ARDUPILOT_FILTER_TARGET_HZ,
                  filter_error_hz=ARDUPILOT_FILTER_ERROR_HZ,
-                 filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ) -> None:
+                 filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ,
+                 input_tc: float = ARDUPILOT_INPUT_TC) -> None:
         self.effectiveness = as_control_effectiveness(torque_scale)
+        self.input_shaping = InputShaper(rate_hz, accel_max_cdss, input_tc)
         self.torque_scale = as_vector3(np.diag(self.effectiveness), "torque_scale", positive=True)
         self.torque_limit = (None if torque_limit is None
                              else as_vector3(torque_limit, "torque_limit", positive=True))
@@ -408,8 +413,9 @@ class ArduPilotCascade:
         return cls(rate_hz, airframe.control_effectiveness, torque_limit=torque_limit, **gains)
 
     def reset(self) -> None:
-        """Clear the rate integrators and filters."""
+        """Clear the rate integrators and filters; relax the shaped target to the body attitude."""
         self.rate_control.reset()
+        self.input_shaping.reset()
         self._rate_target = np.zeros(3)
         self._torque = np.zeros(3)
         self._updates = 0
@@ -422,8 +428,13 @@ class ArduPilotCascade:
     def update_quaternion(self, q, q_target, gyro) -> np.ndarray:
         """Angle + rate cascade from quaternions ``[w, x, y, z]`` -> body torque [N m]."""
         gyro = require_gyro(gyro)
-        rate_target = self.angle_control.update(q, q_target, gyro)
-        return self.update_rates(rate_target, gyro)
+        return self.update_rates(self.shaped_rate_target(q, q_target, gyro), gyro)
+
+    def shaped_rate_target(self, q, q_desired, gyro) -> np.ndarray:
+        """``input_quaternion`` + ``attitude_controller_run_quat``: the body-rate target [rad/s]
+        for the shaped target on the way to ``q_desired``, feed-forward included."""
+        q_target, feed_forward = self.input_shaping.update(q, q_desired)
+        return self.angle_control.update(q, q_target, gyro) + feed_forward
 
     def update_rates(self, rate_target, gyro) -> np.ndarray:
         """The rate loop alone (body-rate targets [rad/s]) -> body torque [N m]."""

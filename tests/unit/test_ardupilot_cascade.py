@@ -179,8 +179,12 @@ def test_integrator_freezes_while_limited_unless_it_shrinks():
 
 def test_torque_limit_is_respected():
     cascade = ArduPilotCascade(RATE_HZ, TORQUE_SCALE, torque_limit=(0.4, 0.4, 0.05))
-    torque = cascade.update(np.deg2rad([20.0, -20.0, 90.0]), np.zeros(3), np.zeros(3))
-    assert np.allclose(np.abs(torque), [0.4, 0.4, 0.05], rtol=1e-12)
+    # The input shaping walks the target towards the set-point: the limit is reached within
+    # a few loops, and never exceeded.
+    torques = np.array([cascade.update(np.deg2rad([20.0, -20.0, 90.0]), np.zeros(3), np.zeros(3))
+                        for _ in range(100)])
+    assert np.all(np.abs(torques) <= np.array([0.4, 0.4, 0.05]) * (1 + 1e-12))
+    assert np.allclose(np.abs(torques[-1]), [0.4, 0.4, 0.05], rtol=1e-12)
 
 
 def test_cascade_needs_the_gyro():

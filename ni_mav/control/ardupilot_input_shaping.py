@@ -1,0 +1,116 @@
+"""ArduCopter's input shaping of attitude targets (``AC_AttitudeControl::input_quaternion``).
+
+With rate feed-forward on (``ATC_RATE_FF_ENAB`` = 1, the default) ArduCopter does not jump its
+attitude target to a new set-point. Each loop, per body axis of the error between its current
+target and the desired attitude:
+
+* ``input_shaping_angle``: the angular velocity the target should move at is
+  ``sqrt_controller(error, 1 / ATC_INPUT_TC, accel_max)`` (``ATC_INPUT_TC`` 0.15 s: a first-order
+  approach near zero, acceleration-limited far away), and the target's angular velocity may change
+  by at most ``accel_max * dt`` per loop (``input_shaping_ang_vel``);
+* the target is advanced by that angular velocity (``update_attitude_target``), and the angle
+  controller tracks the moving target with the velocity as a feed-forward, rotated into the body
+  frame.
+
+``accel_max`` is the full ``ATC_ACCEL_R/P/Y_MAX`` (110000, 110000, 27000 centi-deg/s^2). The
+angle P stage itself (:class:`ni_mav.control.ardupilot_cascade.ArduPilotAngleControl`) runs on
+the shaped target. Written here because no library implements ArduPilot's shaping; the maths is
+ArduCopter's (``libraries/AC_AttitudeControl/AC_AttitudeControl.cpp``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ni_mav.control.angles import (quaternion_conjugate, quaternion_multiply,
+                                   quaternion_to_rotation, wrap_pi)
+
+#: ATC_INPUT_TC default [s].
+ARDUPILOT_INPUT_TC = 0.15
+
+
+def quaternion_to_rotation_vector(q) -> np.ndarray:
+    """Axis-angle vector [rad] of a unit quaternion ``[w, x, y, z]`` (``Quaternion::to_axis_angle``)."""
+    q = np.asarray(q, dtype=float)
+    if q[0] < 0.0:
+        q = -q
+    sin_half = float(np.linalg.norm(q[1:]))
+    if sin_half < 1e-12:
+        return 2.0 * q[1:]
+    angle = 2.0 * np.arctan2(sin_half, q[0])
+    return q[1:] / sin_half * angle
+
+
+def rotation_vector_to_quaternion(v) -> np.ndarray:
+    """Unit quaternion of an axis-angle vector [rad] (``Quaternion::from_axis_angle``)."""
+    v = np.asarray(v, dtype=float)
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]]) / np.sqrt(1.0 + 0.25 * angle**2)
+    axis = v / angle
+    return np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * axis])
+
+
+def input_shaping_angle(error: float, input_tc: float, accel_max: float, target_ang_vel: float,
+                        dt: float, sqrt_controller) -> float:
+    """``AC_AttitudeControl::input_shaping_angle`` (no rate limit): the target's new angular
+    velocity [rad/s] for an ``error`` [rad] still to go."""
+    desired = sqrt_controller(error, 1.0 / max(input_tc, 0.01), accel_max, dt)
+    if accel_max > 0.0:
+        step = accel_max * dt
+        return float(np.clip(desired, target_ang_vel - step, target_ang_vel + step))
+    return float(desired)
+
+
+class InputShaper:
+    """The moving attitude target of ArduCopter's ``input_quaternion`` (module docstring).
+
+    Parameters
+    ----------
+    rate_hz : float
+        Loop rate [Hz].
+    accel_max_cdss : array_like, shape (3,)
+        ``ATC_ACCEL_R/P/Y_MAX`` [centi-deg/s^2]; 0 on an axis: no acceleration limit there.
+    input_tc : float
+        ``ATC_INPUT_TC`` [s].
+    """
+
+    def __init__(self, rate_hz: float, accel_max_cdss, input_tc: float = ARDUPILOT_INPUT_TC) -> None:
+        from ni_mav.control.ardupilot_cascade import sqrt_controller
+
+        self.period = 1.0 / float(rate_hz)
+        self.accel_max = np.deg2rad(np.asarray(accel_max_cdss, dtype=float) / 100.0)
+        self.input_tc = float(input_tc)
+        self._sqrt_controller = sqrt_controller
+        self.reset()
+
+    def reset(self) -> None:
+        """Relax: the next update starts the target at the body attitude, at rest."""
+        self.target: np.ndarray | None = None
+        self.ang_vel = np.zeros(3)
+
+    def update(self, q_body, q_desired) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the target one loop towards ``q_desired``.
+
+        Returns
+        -------
+        q_target : numpy.ndarray, shape (4,)
+            The shaped attitude target ``[w, x, y, z]``.
+        feed_forward : numpy.ndarray, shape (3,)
+            The target's angular velocity rotated into the body frame [rad/s].
+        """
+        q_body = np.asarray(q_body, dtype=float)
+        if self.target is None:
+            self.target = q_body.copy()
+        step = rotation_vector_to_quaternion(self.ang_vel * self.period)
+        self.target = quaternion_multiply(self.target, step)
+        self.target /= np.linalg.norm(self.target)
+        error = quaternion_to_rotation_vector(
+            quaternion_multiply(quaternion_conjugate(self.target), np.asarray(q_desired, float)))
+        self.ang_vel = np.array([
+            input_shaping_angle(wrap_pi(error[i]), self.input_tc, self.accel_max[i],
+                                self.ang_vel[i], self.period, self._sqrt_controller)
+            for i in range(3)])
+        target_to_body = quaternion_multiply(quaternion_conjugate(q_body), self.target)
+        feed_forward = quaternion_to_rotation(target_to_body) @ self.ang_vel
+        return self.target.copy(), feed_forward
