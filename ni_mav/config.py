@@ -29,7 +29,7 @@ HANDOFFS = ("hold", "level", "stop")
 ENGAGE_MODES = ("auto", "pilot")
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 #: ``[safety] ardupilot_handoff_mode``: "auto" (None: chosen at hand-back, see
-#: :mod:`ni_mav.service.handoff`) or a fixed ArduCopter mode.
+#: :mod:`ni_mav.service.ardupilot.handoff`) or a fixed ArduCopter mode.
 ARDUPILOT_HANDOFF_MODES = {"auto": None, "ALT_HOLD": 2, "LOITER": 5, "BRAKE": 17, "LAND": 9}
 AUTOPILOT_HOLD_POLICIES = ("set", "refuse", "warn")
 

@@ -1,6 +1,6 @@
 """PNG plots of closed-loop runs (matplotlib, Agg; no display needed).
 
-:func:`plot_trace` draws one run of the offline harness (:class:`sitl.harness.Trace`, or anything
+:func:`plot_trace` draws one run of the offline harness (:class:`sitl.harness.harness.Trace`, or anything
 with the same attributes): per axis, the reference, the attitude the controller measured and the
 true attitude [deg]; and the commanded and applied torque [N m] with the torque limits of the path.
 It uses matplotlib's object API (:class:`matplotlib.figure.Figure`) rather than ``pyplot``, so it
@@ -22,7 +22,7 @@ def plot_trace(trace, path: str | Path, title: str | None = None, dpi: int = 110
 
     Parameters
     ----------
-    trace : sitl.harness.Trace
+    trace : sitl.harness.harness.Trace
         Needs ``t`` [s], ``axis_signals(axis) -> (reference, true, measured)`` [rad],
         ``torque_cmd``, ``torque_applied`` (N, 3) [N m], ``torque_limit`` (3,) [N m],
         ``disturbance`` (N, 3) [N m] and ``scenario`` (``name``, ``description``, ``axis``).

@@ -1,7 +1,7 @@
 """``ni-mav-sitl``: the project's quadrotor SITL, speaking MAVLink like PX4 (or ArduCopter).
 
 Parses the command line, builds the :class:`sitl.simulation.Simulation` from the SITL config and
-runs :class:`sitl.mavlink_server.MavlinkServer` until Ctrl-C / SIGTERM, then writes the truth log.
+runs :class:`sitl.server.mavlink_server.MavlinkServer` until Ctrl-C / SIGTERM, then writes the truth log.
 Exit codes: 0 clean stop, 2 usage or configuration error.
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ni_mav.errors import ConfigError
 from ni_mav.link.signing import load_signing_key
-from sitl.transport import PTY, parse_link_spec
+from sitl.server.transport import PTY, parse_link_spec
 
 DESCRIPTION = """\
 A software-in-the-loop quadrotor (DJI F450 by default) behind an emulated PX4 autopilot.
@@ -156,7 +156,7 @@ def installed_or_file_airframe(value: str):
 
 
 def _with_faults(schedule, specs: list[str]):
-    from sitl.faults import FaultSchedule
+    from sitl.vehicle.faults import FaultSchedule
 
     return schedule.merged(FaultSchedule.from_strings(specs))
 
@@ -196,9 +196,9 @@ def link_specs(args) -> list:
 
 async def serve(args, config, specs, signing_key) -> int:
     """Run the server until a stop signal; print the summary and write the truth log."""
-    from sitl.mavlink_server import MavlinkServer
+    from sitl.server.mavlink_server import MavlinkServer
     from sitl.simulation import Simulation
-    from sitl.truth_log import TruthLog
+    from sitl.harness.truth_log import TruthLog
 
     simulation = Simulation(config, seed=args.seed)
     apply_boot_parameters(simulation.autopilot, boot_parameters(args.param))

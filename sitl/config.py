@@ -16,10 +16,10 @@ from pathlib import Path
 from ni_mav.airframe import Airframe
 from ni_mav.errors import ConfigError
 from ni_mav.tomlreader import Table
-from sitl.dynamics import RIGS
-from sitl.faults import FaultSchedule
-from sitl.px4_failsafe import PX4_VERSIONS
-from sitl.sensors import DEFAULT_GYRO_NOISE, GYRO_FAULTS, SensorConfig
+from sitl.vehicle.dynamics import RIGS
+from sitl.vehicle.faults import FaultSchedule
+from sitl.px4.failsafe import PX4_VERSIONS
+from sitl.vehicle.sensors import DEFAULT_GYRO_NOISE, GYRO_FAULTS, SensorConfig
 
 PLANT_KINDS = ("builtin", "jsbsim", "paper")
 STARTS = ("hover", "ground")
@@ -39,8 +39,8 @@ class PlantConfig:
     Attributes
     ----------
     kind : {"builtin", "jsbsim", "paper"}
-        :class:`~sitl.dynamics.RigidBodyQuadrotor`, :class:`~sitl.jsbsim_plant.JsbsimF450` or
-        :class:`~sitl.paper_model.PaperModel`.
+        :class:`~sitl.vehicle.dynamics.RigidBodyQuadrotor`, :class:`~sitl.vehicle.jsbsim_plant.JsbsimF450` or
+        :class:`~sitl.vehicle.paper_model.PaperModel`.
     rig : {"free", "gimbal"}
         Free flight, or the 3-DOF attitude test stand.
     physics_rate_hz : float
@@ -92,11 +92,11 @@ class AutopilotConfig:
         4.8.0-dev (renamed parameters, PARAM_ERROR for an unknown one).
     px4_version : {"1.13", "1.15"}
         PX4 flavour: which version's parameters, failsafes and inputs are emulated
-        (:mod:`sitl.px4_failsafe`).
+        (:mod:`sitl.px4.failsafe`).
     system_id, component_id : int
         The vehicle's MAVLink identity.
     flavour : {"px4", "ardupilot"}
-        Which autopilot is emulated on the wire (:mod:`sitl.flavour`).
+        Which autopilot is emulated on the wire (:mod:`sitl.server.flavour`).
     guided_timeout : float
         ArduPilot flavour: start value of ``GUID_TIMEOUT`` [s] (set-point silence before GUIDED
         levels off).

@@ -23,8 +23,8 @@ A ``reboot`` fault with a duration (``reboot@5+2``) keeps the autopilot silent f
 Model-mismatch faults (``mass_scale`` ...) multiply the plant config's factors while active.
 ``fault.attitude_stalled`` is a telemetry fault: the server stops sending ``ATTITUDE`` and
 ``ATTITUDE_QUATERNION`` while the autopilot's own estimate carries on.
-The real-time pacing around all this is :mod:`sitl.mavlink_server`'s job; the offline closed
-loop is :mod:`sitl.harness`.
+The real-time pacing around all this is :mod:`sitl.server.mavlink_server`'s job; the offline closed
+loop is :mod:`sitl.harness.harness`.
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ import time
 
 import numpy as np
 
-from sitl.flavour import flavour_for
-from sitl.plant import PlantInput
-from sitl.plants import plant_from_config
-from sitl.sensors import AttitudeSensor, GyroSensor
+from sitl.server.flavour import flavour_for
+from sitl.vehicle.plant import PlantInput
+from sitl.vehicle.plants import plant_from_config
+from sitl.vehicle.sensors import AttitudeSensor, GyroSensor
 
 REBOOT = "reboot"
 #: Rate of the emulated autopilot's control loops [Hz].
@@ -51,7 +51,7 @@ class Simulation:
     ----------
     config : sitl.config.SitlConfig
         Airframe, plant, sensors, faults and autopilot settings; ``autopilot.flavour`` picks the
-        emulated autopilot (:attr:`flavour`, :mod:`sitl.flavour`: PX4 or ArduCopter).
+        emulated autopilot (:attr:`flavour`, :mod:`sitl.server.flavour`: PX4 or ArduCopter).
     seed : int, optional
         Seed of the sensor noise (overrides ``config.sensors.seed``; runs are reproducible).
     plant : Plant, optional

@@ -2,7 +2,7 @@
 
 Every controller flies every scenario on an identical plant with an identical sensor model (same
 noise seed, so the NI law and a gyro baseline see the same attitude noise), through the offline
-harness :func:`sitl.harness.run_closed_loop`: one sample of compute delay, the service's normalised
+harness :func:`sitl.harness.harness.run_closed_loop`: one sample of compute delay, the service's normalised
 torque clip and the airframe's allocation, the physics at the SITL config's rate.
 
 Controllers (:data:`CONTROLLERS`)
@@ -20,7 +20,7 @@ Controllers (:data:`CONTROLLERS`)
 
 Scenarios (:func:`bench_scenarios`)
 -----------------------------------
-The named scenarios of :mod:`sitl.scenarios` (20 deg roll/pitch steps, a 90 deg yaw step, the
+The named scenarios of :mod:`sitl.harness.scenarios` (20 deg roll/pitch steps, a 90 deg yaw step, the
 170 -> -170 deg wrap, 0.5 Hz 15 deg sine tracking, a 0.2 N m torque step and a 0.02 N m s impulse)
 flown with the SITL config's sensor model, and one-factor sweeps around the roll step: attitude
 noise 0.1 / 0.5 deg, latency 10 / 20 / 40 ms, loop rate 100 / 250 / 500 Hz, inertia x0.5 / x2,
@@ -72,7 +72,7 @@ class BenchScenario:
         ``"model"``, ``"gyro"``.
     label : str
         What changed, for tables, e.g. ``"attitude latency 40 ms"``.
-    scenario : sitl.scenarios.Scenario
+    scenario : sitl.harness.scenarios.Scenario
         What the harness flies.
     """
 
@@ -84,7 +84,7 @@ class BenchScenario:
 
 def bench_scenarios() -> list[BenchScenario]:
     """Every bench case, in report order (see the module docstring)."""
-    from sitl.scenarios import SCENARIOS, get_scenario
+    from sitl.harness.scenarios import SCENARIOS, get_scenario
 
     cases = [BenchScenario(name, "nominal", s.description, s) for name, s in SCENARIOS.items()]
     roll = get_scenario("roll-step")
@@ -105,7 +105,7 @@ def bench_scenarios() -> list[BenchScenario]:
               plant={"inertia_scale": scale})
     sweep("motor-lag-x2", "model", "roll step, plant motor time constant x2",
           plant={"motor_lag_scale": 2.0})
-    from sitl.sensors import DEFAULT_GYRO_NOISE
+    from sitl.vehicle.sensors import DEFAULT_GYRO_NOISE
 
     sweep("gyro-noise-sih", "gyro", "roll step, gyro noise at PX4 SIH levels (0.14/0.07/0.03 rad/s)",
           sensors={"gyro_noise": DEFAULT_GYRO_NOISE})
@@ -179,7 +179,7 @@ def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
     from ni_mav.control.baselines import make_controller
     from ni_mav.control.ni import NIAttitudeController
     from ni_mav.control.prefilter import build_attitude_controller
-    from sitl.harness import RateSetpointAdapter
+    from sitl.harness.harness import RateSetpointAdapter
 
     ni = NIAttitudeController.from_config(config.controller, rate_hz)
     if name == "ni-raw":
@@ -196,7 +196,7 @@ def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
 
 def build_plant(kind: str, airframe, plant_settings, scenario):
     """A fresh plant of ``kind`` with the SITL config's settings and the scenario's overrides."""
-    from sitl.plants import make_plant
+    from sitl.vehicle.plants import make_plant
 
     options = {"rig": plant_settings.rig, "inertia_scale": plant_settings.inertia_scale,
                "mass_scale": plant_settings.mass_scale,
@@ -222,7 +222,7 @@ class Job:
 
 def run_job(job: Job) -> dict:
     """Fly one job and return its result record (JSON-ready, plus decimated curves if asked)."""
-    from sitl.harness import run_closed_loop
+    from sitl.harness.harness import run_closed_loop
 
     config, sitl_config = load_configs(job.settings.config_path, job.settings.sitl_config_path)
     scenario = job.case.scenario

@@ -1,6 +1,6 @@
 """Reports of ``ni-mav bench control``: Markdown tables, the NI targets, JSON, overlay plots.
 
-Metrics come from :class:`sitl.harness.RunMetrics` on the true attitude of the case's axis, from
+Metrics come from :class:`sitl.harness.harness.RunMetrics` on the true attitude of the case's axis, from
 the step (or disturbance) on, in SI; this module converts to degrees and percent for people.
 
 * :func:`summary_table` - one row per case, one column per controller, the headline metric:

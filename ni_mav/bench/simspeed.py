@@ -3,13 +3,13 @@
 Each plant is stepped for ``seconds`` of simulated time at ``dt = 1 ms`` from a hover state with
 its hover motor command held (the cost of a step does not depend on what it is asked to do):
 
-* ``builtin``  :class:`sitl.dynamics.RigidBodyQuadrotor` (fixed-step RK4 in Python floats);
-* ``jsbsim``   :class:`sitl.jsbsim_plant.JsbsimF450` (JSBSim's C++ FDM through its Python API);
-* ``paper``    :class:`sitl.paper_model.PaperModel` (the paper's 12-state model, RK4);
+* ``builtin``  :class:`sitl.vehicle.dynamics.RigidBodyQuadrotor` (fixed-step RK4 in Python floats);
+* ``jsbsim``   :class:`sitl.vehicle.jsbsim_plant.JsbsimF450` (JSBSim's C++ FDM through its Python API);
+* ``paper``    :class:`sitl.vehicle.paper_model.PaperModel` (the paper's 12-state model, RK4);
 * ``rotorpy``  when importable: RotorPy's ``Multirotor`` with its own Hummingbird parameters and
   ``cmd_motor_speeds`` at its hover speed, one ``Multirotor.step`` (``scipy.integrate.solve_ivp``,
   RK45) per 1 ms step - an outside reference, not the F450;
-* ``closed loop``  the NI law + the built-in plant through :func:`sitl.harness.run_closed_loop`
+* ``closed loop``  the NI law + the built-in plant through :func:`sitl.harness.harness.run_closed_loop`
   (250 Hz control, 4 physics steps per sample, sensor model, allocation).
 
 ``real-time factor`` is simulated seconds per wall-clock second (on one core).
@@ -31,7 +31,7 @@ PHYSICS_DT = 0.001
 
 def time_plant(plant, seconds: float, dt: float = PHYSICS_DT) -> dict:
     """Step ``plant`` (the Plant protocol) from hover with its hover command held."""
-    from sitl.plant import PlantInput
+    from sitl.vehicle.plant import PlantInput
 
     state = plant.initial_state(altitude=100.0)
     command = PlantInput(motors=np.asarray(plant.hover_command(), dtype=float))
@@ -81,8 +81,8 @@ def time_closed_loop(seconds: float) -> dict:
     from ni_mav.config import default_config_path, load_config
     from ni_mav.control.ni import NIAttitudeController
     from sitl.config import default_sitl_config_path, load_sitl_config
-    from sitl.harness import run_closed_loop
-    from sitl.scenarios import get_scenario
+    from sitl.harness.harness import run_closed_loop
+    from sitl.harness.scenarios import get_scenario
 
     config = load_config(default_config_path(), certify=False)
     sitl_config = load_sitl_config(default_sitl_config_path())
@@ -98,7 +98,7 @@ def time_closed_loop(seconds: float) -> dict:
 def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
     """Every timing as a list of rows (``name``, ``how``, rates)."""
     from ni_mav.config import default_config_path, load_config
-    from sitl.plants import make_plant
+    from sitl.vehicle.plants import make_plant
 
     airframe = load_config(default_config_path(), certify=False).airframe
     rows = []
@@ -128,7 +128,7 @@ def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
 def profile_builtin(seconds: float, top: int = 12) -> str:
     """cProfile of the built-in plant stepping ``seconds``: the ``top`` functions by own time."""
     from ni_mav.config import default_config_path, load_config
-    from sitl.plants import make_plant
+    from sitl.vehicle.plants import make_plant
 
     plant = make_plant("builtin", load_config(default_config_path(), certify=False).airframe)
     profiler = cProfile.Profile()

@@ -25,7 +25,7 @@ and is checked against
   torques feed roll/pitch noise into yaw); a hold run on the harness measures the real value.
 
 The objective is measured on a 20 deg step of the group's axis, flown by the offline harness
-(:func:`sitl.harness.run_closed_loop`) on the SITL config's plant and sensor model (attitude noise,
+(:func:`sitl.harness.harness.run_closed_loop`) on the SITL config's plant and sensor model (attitude noise,
 latency, motor lag) at the config's loop rate, with one sample of compute delay:
 
 ``settling``  ``t_s + 20 max(0, OS - 0.05)``: the fastest 2 % settling with overshoot <= 5 %.
@@ -320,8 +320,8 @@ def harness_step(designs: list[AxisDesign], axis: int, problem: TuneProblem, var
     and the trace."""
     from ni_mav.bench.control import build_plant
     from ni_mav.control.ni import NIAttitudeController
-    from sitl.harness import run_closed_loop
-    from sitl.scenarios import Hold, Step, get_scenario
+    from sitl.harness.harness import run_closed_loop
+    from sitl.harness.scenarios import Hold, Step, get_scenario
 
     config, sitl_config = load(problem)
     step_at = 0.2

@@ -1,9 +1,9 @@
 """``ni-mav sim CONFIG --scenario NAME``: fly a config's NI law offline and get metrics and a plot.
 
-Runs the offline closed loop (:mod:`sitl.harness`) in simulated time: the service's controller
+Runs the offline closed loop (:mod:`sitl.harness.harness`) in simulated time: the service's controller
 (``NIAttitudeController.from_config``) at the config's loop rate, the config's airframe, the SITL's
 sensor model and plant settings (``configs/sitl-f450.toml`` or ``--sitl-config``) and one of the
-named scenarios (:mod:`sitl.scenarios`).
+named scenarios (:mod:`sitl.harness.scenarios`).
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from sitl.scenarios import SCENARIOS
+    from sitl.harness.scenarios import SCENARIOS
 
     if args.list:
         _print_scenarios(SCENARIOS)
@@ -102,7 +102,7 @@ def _print_scenarios(scenarios) -> None:
 
 
 def _simulate(args, scenario) -> int:
-    from sitl.harness import run_closed_loop
+    from sitl.harness.harness import run_closed_loop
 
     config = load_config(args.config)
     sitl_config = _load_sitl_config(args.sitl_config)
@@ -140,7 +140,7 @@ def _load_sitl_config(path):
 
 
 def _make_plant(kind, airframe, settings, scenario, rig):
-    from sitl.plants import make_plant
+    from sitl.vehicle.plants import make_plant
 
     options = {"rig": settings.rig, "inertia_scale": settings.inertia_scale,
                "mass_scale": settings.mass_scale, "motor_lag_scale": settings.motor_lag_scale,
@@ -158,7 +158,7 @@ def _controller(config, rate_hz: float, physics_rate_hz: float):
     ni = build_attitude_controller(config.controller, rate_hz, prefilter=config.reference.prefilter)
     if config.output.mode != "rates":
         return ni
-    from sitl.harness import RateSetpointAdapter
+    from sitl.harness.harness import RateSetpointAdapter
 
     return RateSetpointAdapter.px4(ni, config.airframe, rate_loop_p=config.output.rate_loop_p,
                                    max_rate=config.output.max_rate, rate_loop_hz=physics_rate_hz)

@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.errors import ConfigError
 from ni_mav.service import engage as eng
-from ni_mav.service.ardupilot_thrust import ClimbRateLimits, ThrustSemantics, semantics_from_guid_options
+from ni_mav.service.ardupilot.thrust import ClimbRateLimits, ThrustSemantics, semantics_from_guid_options
 from ni_mav.service.autopilot_hold import (FLOAT32_SLACK, HOLD_PARAMETER, loss_action_warning,
                                            plan_hold, px4_loss_action, rate_ceiling)
 from ni_mav.service.flavour import Px4Flavour

@@ -18,12 +18,12 @@ streams asked for          ATTITUDE at the loop rate;          ATTITUDE at the l
                            altitude hold                       streams nothing until asked)
 rate-loop P (rates mode)   ``[output] rate_loop_p``            ``[output] ardupilot_rate_loop_p``
                            (MC_*RATE_P 0.15/0.15/0.2)          (ATC_RAT_*_P 0.135/0.135/0.18)
-SET_ATTITUDE_TARGET        any well-formed mask                :mod:`ni_mav.service.ardupilot_target`
+SET_ATTITUDE_TARGET        any well-formed mask                :mod:`ni_mav.service.ardupilot.target`
                                                                rules (all or no rates, thrust never
                                                                ignored, unit quaternion)
 thrust field               normalised thrust                   climb rate, or thrust with
                                                                ``GUID_OPTIONS`` bit 3
-                                                               (:mod:`ni_mav.service.ardupilot_thrust`)
+                                                               (:mod:`ni_mav.service.ardupilot.thrust`)
 =========================  ==================================  =====================================
 
 What the autopilot adds in ``rates`` mode (the NI law stays velocity-free; the vehicle's loop as a
@@ -248,7 +248,7 @@ def flavour_for(setting: str, heartbeat_autopilot: int | None,
         ``HEARTBEAT.autopilot`` of the vehicle (None before one arrived).
     ardupilot_hold_mode : int or None
         ``[safety] ardupilot_handoff_mode`` as an ArduCopter mode number (None, "auto": the
-        service chooses at hand-back, :mod:`ni_mav.service.handoff`; BRAKE stands in here).
+        service chooses at hand-back, :mod:`ni_mav.service.ardupilot.handoff`; BRAKE stands in here).
     """
     if detect_autopilot(setting, heartbeat_autopilot) == "ardupilot":
         if ardupilot_hold_mode is None:      # "auto": the service chooses at hand-back

@@ -13,7 +13,7 @@
 
 On ArduPilot (:meth:`OutputEncoder.use_autopilot_rules`) the safe thrust is the semantics' hold
 value, the rate-loop P is ``ATC_RAT_*_P`` and every SET_ATTITUDE_TARGET is checked against
-ArduCopter's rules (:mod:`ni_mav.service.ardupilot_target`) before it is sent.
+ArduCopter's rules (:mod:`ni_mav.service.ardupilot.target`) before it is sent.
 
 The encoder is the last guard before the wire: a set-point with any non-finite value is never
 packed. It is replaced by the mode's safe set-point (counted in ``substituted``), and if even that

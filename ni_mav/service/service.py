@@ -28,10 +28,10 @@ from ni_mav.errors import ConfigError
 from ni_mav.link import MavlinkConnection, Source
 from ni_mav.records import LoopRow, Records
 from ni_mav.service import engage as eng
-from ni_mav.service.ardupilot_target import message_problems
-from ni_mav.service.ardupilot_thrust import ardupilot_thrust, safe_thrust_field
+from ni_mav.service.ardupilot.target import message_problems
+from ni_mav.service.ardupilot.thrust import ardupilot_thrust, safe_thrust_field
 from ni_mav.service.configure import Configurator
-from ni_mav.service.handoff import ardupilot_handoff
+from ni_mav.service.ardupilot.handoff import ardupilot_handoff
 from ni_mav.service.loop import FixedRateTicker, Tick
 from ni_mav.service.notify import SystemdNotifier
 from ni_mav.service.outputs import OutputEncoder
@@ -571,7 +571,7 @@ class NiMavService:
 
     def _hold_mode(self, now: float) -> int:
         """The hand-back mode: PX4 AUTO.LOITER; ArduPilot per ``ardupilot_handoff_mode``
-        (``"auto"``: :func:`ni_mav.service.handoff.ardupilot_handoff`)."""
+        (``"auto"``: :func:`ni_mav.service.ardupilot.handoff.ardupilot_handoff`)."""
         if self.profile.name != "ardupilot" or self.config.safety.ardupilot_handoff_mode is not None:
             return self.profile.hold_mode
         position = is_fresh(self.vehicle.position_arrival, now, POSITION_ESTIMATE_S)

@@ -21,8 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from ni_mav.bench.metrics import overshoot, rise_time, settling_time
 from ni_mav.config import ScriptStep, default_config_path, load_config
 from ni_mav.records import read_loop_csv
-from ni_mav.service.ardupilot_target import message_problems
-from ni_mav.service.ardupilot_thrust import ThrustSemantics
+from ni_mav.service.ardupilot.target import message_problems
+from ni_mav.service.ardupilot.thrust import ThrustSemantics
 from ni_mav.service.safety import Fault
 from ni_mav.service.states import State
 from ni_mav.service.testing import engaged_for, fly

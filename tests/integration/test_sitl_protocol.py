@@ -22,7 +22,7 @@ from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, Px4AutoSubMode, Px4MainMode
 from sitl.config import default_sitl_config_path, load_sitl_config
 from sitl.testing import (PX4_COMPANION_SETUP, collect, mavlink_client, running_sitl, send_command,
                           wait_message)
-from sitl.truth_log import load_truth_log
+from sitl.harness.truth_log import load_truth_log
 
 pytestmark = pytest.mark.integration
 

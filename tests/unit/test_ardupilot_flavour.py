@@ -11,17 +11,17 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.modes import ArduCopterMode as Mode
-from sitl.ardupilot import ArduCopterAutopilot
-from sitl.ardupilot_params import INT16, INT32, REAL32, ArduPilotParameterTable
-from sitl.ardupilot_rules import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE,
+from sitl.ardupilot.autopilot import ArduCopterAutopilot
+from sitl.ardupilot.parameters import INT16, INT32, REAL32, ArduPilotParameterTable
+from sitl.ardupilot.rules import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE,
                                   IGNORE_THRUST, IGNORE_YAW_RATE, THRUST_AS_THRUST, AngleTarget,
                                   Rejection, interpret_attitude_target, thrust_to_climb_rate)
-from sitl.climb_rate import angle_boost
-from sitl.commands import MessageHandler, arducopter_mode_from_command
+from sitl.ardupilot.climb_rate import angle_boost
+from sitl.server.commands import MessageHandler, arducopter_mode_from_command
 from sitl.config import FLAVOURS, default_sitl_config_path, load_sitl_config
-from sitl.flavour import ARDUPILOT, PX4, flavour_for
+from sitl.server.flavour import ARDUPILOT, PX4, flavour_for
 from sitl.simulation import Simulation
-from sitl.telemetry import ServerCounters, Telemetry
+from sitl.server.telemetry import ServerCounters, Telemetry
 
 ROLL_20 = euler_to_quaternion([np.radians(20.0), 0.0, 0.0])
 LEVEL = euler_to_quaternion([0.0, 0.0, 0.0])
@@ -476,7 +476,7 @@ def test_do_set_mode_takes_the_mode_number_in_param2(base_config):
 
 
 def test_autopilot_class_matches_the_px4_interface():
-    from sitl.autopilot import Autopilot
+    from sitl.px4.autopilot import Autopilot
 
     public = {name for name in dir(Autopilot) if not name.startswith("_")}
     assert public <= set(dir(ArduCopterAutopilot)) | {"stream"}

@@ -11,11 +11,11 @@ from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.control.px4_cascade import Px4Cascade
 from ni_mav.modes import (PX4_HOLD, PX4_MANUAL, PX4_OFFBOARD, PX4_STABILIZED, Px4MainMode,
                           px4_custom_mode)
-from sitl.autopilot import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST,
+from sitl.px4.autopilot import (IGNORE_ATTITUDE, IGNORE_PITCH_RATE, IGNORE_ROLL_RATE, IGNORE_THRUST,
                             IGNORE_YAW_RATE, Autopilot)
-from sitl import px4_failsafe as fs
+from sitl.px4 import failsafe as fs
 from sitl.config import AutopilotConfig
-from sitl.plant import VehicleState
+from sitl.vehicle.plant import VehicleState
 
 RATE_HZ = 1000.0
 ALL_RATES_IGNORED = IGNORE_ROLL_RATE | IGNORE_PITCH_RATE | IGNORE_YAW_RATE
@@ -426,7 +426,7 @@ def test_reboot_fault_with_down_time_silences_the_vehicle_then_restarts_its_cloc
     import dataclasses
 
     from sitl.config import default_sitl_config_path, load_sitl_config
-    from sitl.faults import FaultSchedule, parse_fault
+    from sitl.vehicle.faults import FaultSchedule, parse_fault
     from sitl.simulation import Simulation
 
     config = load_sitl_config(default_sitl_config_path())

@@ -1,4 +1,4 @@
-"""Physics invariants and conventions of the built-in rigid-body plant (sitl.dynamics)."""
+"""Physics invariants and conventions of the built-in rigid-body plant (sitl.vehicle.dynamics)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from ni_mav.airframe import Airframe
 from ni_mav.config import default_airframe_path
 from ni_mav.control.angles import quaternion_to_rotation
-from sitl.dynamics import RigidBodyQuadrotor
-from sitl.plant import PlantInput, VehicleState
+from sitl.vehicle.dynamics import RigidBodyQuadrotor
+from sitl.vehicle.plant import PlantInput, VehicleState
 
 DT = 0.001
 

@@ -1,4 +1,4 @@
-"""Fault schedule (sitl.faults): timing, combination, one-shots and both parsers."""
+"""Fault schedule (sitl.vehicle.faults): timing, combination, one-shots and both parsers."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ni_mav.errors import ConfigError
-from sitl.faults import (DEFAULT_IMPULSE_DURATION, FaultEvent, FaultSchedule, FaultState, parse_fault,
+from sitl.vehicle.faults import (DEFAULT_IMPULSE_DURATION, FaultEvent, FaultSchedule, FaultState, parse_fault,
                          parse_fault_spec)
 
 

@@ -2,7 +2,7 @@
 fields ArduCopter accepts, and the two thrust semantics.
 
 ArduCopter's acceptance is checked with the SITL's independent model of its rules
-(``sitl.ardupilot_rules.interpret_attitude_target``), not with the encoder's own validator only.
+(``sitl.ardupilot.rules.interpret_attitude_target``), not with the encoder's own validator only.
 """
 
 import itertools
@@ -17,14 +17,14 @@ from ni_mav.config import OutputConfig, default_config_path, load_config
 from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.errors import ConfigError
 from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, ArduCopterMode, px4_custom_mode
-from ni_mav.service import ardupilot_thrust as apt
-from ni_mav.service.ardupilot_target import (IGNORE_ATTITUDE, IGNORE_THRUST, attitude_target_fields,
+from ni_mav.service.ardupilot import thrust as apt
+from ni_mav.service.ardupilot.target import (IGNORE_ATTITUDE, IGNORE_THRUST, attitude_target_fields,
                                              attitude_target_problems, is_unit_length,
                                              message_problems)
 from ni_mav.service.flavour import ArduPilotFlavour, Px4Flavour, detect_autopilot, flavour_for
 from ni_mav.service.parameters import ParameterCache, param_id_text, param_request_read
-from sitl.ardupilot_rules import AngleTarget, Rejection, interpret_attitude_target
-from sitl.ardupilot_rules import thrust_to_climb_rate as sitl_thrust_to_climb_rate
+from sitl.ardupilot.rules import AngleTarget, Rejection, interpret_attitude_target
+from sitl.ardupilot.rules import thrust_to_climb_rate as sitl_thrust_to_climb_rate
 
 CONFIG = load_config(default_config_path())
 AP = ArduPilotFlavour()

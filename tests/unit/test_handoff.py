@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from ni_mav.modes import ArduCopterMode as Mode
-from ni_mav.service.handoff import ardupilot_handoff
+from ni_mav.service.ardupilot.handoff import ardupilot_handoff
 
 
 @pytest.mark.parametrize("rc_centred, position, mode", [

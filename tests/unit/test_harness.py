@@ -11,11 +11,11 @@ from ni_mav.config import load_config
 from ni_mav.control.angles import wrap_pi
 from ni_mav.control.ni import NIAttitudeController
 from ni_mav.control.px4_cascade import Px4Cascade
-from sitl.faults import FaultEvent, FaultSchedule
-from sitl.harness import RateSetpointAdapter, run_batch, run_closed_loop
-from sitl.plants import make_plant
-from sitl.scenarios import Hold, Scenario, get_scenario
-from sitl.sensors import SensorConfig
+from sitl.vehicle.faults import FaultEvent, FaultSchedule
+from sitl.harness.harness import RateSetpointAdapter, run_batch, run_closed_loop
+from sitl.vehicle.plants import make_plant
+from sitl.harness.scenarios import Hold, Scenario, get_scenario
+from sitl.vehicle.sensors import SensorConfig
 
 RATE_HZ = 250.0
 

@@ -10,10 +10,10 @@ pytest.importorskip("jsbsim", reason="jsbsim is not installed on this platform")
 
 from ni_mav.airframe import Airframe  # noqa: E402
 from ni_mav.config import default_airframe_path
-from sitl.dynamics import RigidBodyQuadrotor
-from sitl.jsbsim_plant import (ESC_CURVE_EXT, ESC_CURVE_SPEED, JSBSIM_KF, JSBSIM_MAX_SPEED, JsbsimF450,
+from sitl.vehicle.dynamics import RigidBodyQuadrotor
+from sitl.vehicle.jsbsim_plant import (ESC_CURVE_EXT, ESC_CURVE_SPEED, JSBSIM_KF, JSBSIM_MAX_SPEED, JsbsimF450,
                                esc_to_rotor_speed, measure_esc_curve, motor_command_to_esc)
-from sitl.plant import PlantInput
+from sitl.vehicle.plant import PlantInput
 
 DT = 0.001
 

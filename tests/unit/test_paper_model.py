@@ -1,4 +1,4 @@
-"""The paper's 12-state model (sitl.paper_model) against its equations and the rigid body."""
+"""The paper's 12-state model (sitl.vehicle.paper_model) against its equations and the rigid body."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 
 from ni_mav.airframe import Airframe
 from ni_mav.config import default_airframe_path
-from sitl.dynamics import RigidBodyQuadrotor
-from sitl.paper_model import PaperModel
-from sitl.plant import PlantInput
+from sitl.vehicle.dynamics import RigidBodyQuadrotor
+from sitl.vehicle.paper_model import PaperModel
+from sitl.vehicle.plant import PlantInput
 
 DT = 0.001
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitl.rc import RcInput, rc_channels_message, stick_climb_rate
+from sitl.shared.rc import RcInput, rc_channels_message, stick_climb_rate
 
 
 @pytest.mark.parametrize("throttle, expected", [

@@ -8,9 +8,9 @@ import pickle
 import numpy as np
 import pytest
 
-from sitl.faults import FaultEvent, FaultSchedule
-from sitl.scenarios import SCENARIOS, Scenario, Step, get_scenario
-from sitl.sensors import SensorConfig
+from sitl.vehicle.faults import FaultEvent, FaultSchedule
+from sitl.harness.scenarios import SCENARIOS, Scenario, Step, get_scenario
+from sitl.vehicle.sensors import SensorConfig
 
 REQUIRED = ("roll-step", "pitch-step", "yaw-step", "yaw-wrap", "sine", "disturbance-step",
             "disturbance-impulse")

@@ -1,4 +1,4 @@
-"""Sensor models (sitl.sensors): latency in simulated time, noise statistics, gyro faults."""
+"""Sensor models (sitl.vehicle.sensors): latency in simulated time, noise statistics, gyro faults."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ni_mav.control.angles import quaternion_to_euler, wrap_pi
-from sitl.sensors import AttitudeSensor, GyroSensor, SensorConfig
+from sitl.vehicle.sensors import AttitudeSensor, GyroSensor, SensorConfig
 
 RATE = 1000.0
 

@@ -12,7 +12,7 @@ import sys
 import pytest
 
 from ni_mav.cli import main
-from sitl.scenarios import SCENARIOS
+from sitl.harness.scenarios import SCENARIOS
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

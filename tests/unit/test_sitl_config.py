@@ -12,8 +12,8 @@ from ni_mav.config import default_airframe_path
 from ni_mav.errors import ConfigError
 from sitl.config import (AutopilotConfig, PlantConfig, SitlConfig, default_sitl_config_path,
                          load_sitl_config)
-from sitl.plants import make_plant, plant_from_config
-from sitl.sensors import SensorConfig
+from sitl.vehicle.plants import make_plant, plant_from_config
+from sitl.vehicle.sensors import SensorConfig
 
 
 def write(tmp_path: Path, text: str) -> Path:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.streams import DEFAULT_RATES_HZ, StreamSchedule
+from sitl.server.streams import DEFAULT_RATES_HZ, StreamSchedule
 
 ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 QUATERNION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sitl.transport import LinkSpec, parse_link_spec
+from sitl.server.transport import LinkSpec, parse_link_spec
 
 
 @pytest.mark.parametrize("text, index, expected", [

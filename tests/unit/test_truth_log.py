@@ -9,7 +9,7 @@ import pytest
 
 from ni_mav.modes import PX4_HOLD
 from sitl.config import default_sitl_config_path, load_sitl_config
-from sitl.truth_log import COLUMNS, TruthLog, load_truth_log
+from sitl.harness.truth_log import COLUMNS, TruthLog, load_truth_log
 
 
 @pytest.fixture(scope="module")

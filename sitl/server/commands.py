@@ -77,9 +77,9 @@ class MessageHandler:
     ----------
     simulation : sitl.simulation.Simulation
         Current time, state and the autopilot.
-    telemetry : sitl.telemetry.Telemetry
+    telemetry : sitl.server.telemetry.Telemetry
         Builds requested messages.
-    parameters : sitl.parameters.ParameterTable
+    parameters : sitl.px4.parameters.ParameterTable
     system_id, component_id : int
         Our identity; messages addressed to another system are not for us.
     reboot : callable
@@ -126,7 +126,7 @@ class MessageHandler:
         }
 
     def handle(self, msg, streams) -> Replies | None:
-        """Replies to ``msg``; ``streams`` is the :class:`sitl.streams.StreamSchedule` of its link.
+        """Replies to ``msg``; ``streams`` is the :class:`sitl.server.streams.StreamSchedule` of its link.
 
         None if the SITL does not know the message type at all.
         """

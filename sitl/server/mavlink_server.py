@@ -1,12 +1,12 @@
 """The SITL's MAVLink server: the simulated vehicle in real time, over UDP and a pty.
 
-The emulated autopilot's flavour (``simulation.flavour``, :mod:`sitl.flavour`) decides each
+The emulated autopilot's flavour (``simulation.flavour``, :mod:`sitl.server.flavour`) decides each
 link's default streams and the parameter table.
 
 One asyncio task paces :class:`sitl.simulation.Simulation` against ``time.monotonic``: every
 wake-up (about every 2 ms) it runs the physics steps that have fallen due, in lockstep at
 ``physics_rate_hz``, and after each step sends the telemetry due on each link. Streams are
-scheduled on simulated time (:mod:`sitl.streams`), so their rates are exact; wall-clock pacing
+scheduled on simulated time (:mod:`sitl.server.streams`), so their rates are exact; wall-clock pacing
 only decides when the steps run. If the process falls behind by more than :data:`MAX_LAG`
 (e.g. the CPU is taken), the simulation skips ahead rather than racing to catch up, and the
 skipped time is reported (``late_s`` in the report).
@@ -15,7 +15,7 @@ Per link (:class:`Channel`): pymavlink's MAVLink 2 codec (``ni_mav.link.codec.Ma
 CRC, signing), the link's own stream intervals, counters, and the packet-loss fault
 ``FaultState.loss_probability(link name)`` applied to both directions, and the link latency fault
 ``FaultState.latency_for(link name)`` delaying what is sent on it. Incoming messages are handled
-as they arrive (:mod:`sitl.commands`); replies go back on the link they came on; STATUSTEXT
+as they arrive (:mod:`sitl.server.commands`); replies go back on the link they came on; STATUSTEXT
 events from the autopilot go to every link (PX4 v1.15: only to links on which a ground station's
 HEARTBEAT was heard), and the ArduCopter flavour's HEARTBEAT on a mode change too.
 
@@ -38,12 +38,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from ni_mav.link.codec import MavCodec
 from ni_mav.link.counters import LinkCounters
 from ni_mav.link.signing import enable_signing
-from sitl.commands import MessageHandler
-from sitl.link_node_status import PERIOD_S as LINK_STATUS_PERIOD_S
-from sitl.link_node_status import link_node_status_frame
-from sitl.streams import StreamSchedule
-from sitl.telemetry import ServerCounters, Telemetry
-from sitl.transport import Link, LinkSpec, make_link
+from sitl.server.commands import MessageHandler
+from sitl.px4.link_node_status import PERIOD_S as LINK_STATUS_PERIOD_S
+from sitl.px4.link_node_status import link_node_status_frame
+from sitl.server.streams import StreamSchedule
+from sitl.server.telemetry import ServerCounters, Telemetry
+from sitl.server.transport import Link, LinkSpec, make_link
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,7 @@ class MavlinkServer:
         The links to open, in order.
     signing_key : bytes, optional
         32-byte MAVLink 2 signing key: sign everything, accept only signed traffic.
-    truth_log : sitl.truth_log.TruthLog, optional
+    truth_log : sitl.harness.truth_log.TruthLog, optional
         Recorded after every physics step.
     seed : int, optional
         Seed of the packet-loss draws.
@@ -214,7 +214,7 @@ class MavlinkServer:
                     self._send(channel, built[msg_id])
 
     def _send_link_node_status(self) -> None:
-        """PX4: LINK_NODE_STATUS on every link once a second (:mod:`sitl.link_node_status`)."""
+        """PX4: LINK_NODE_STATUS on every link once a second (:mod:`sitl.px4.link_node_status`)."""
         if self.sim.flavour.name != "px4" or self.sim.time < self._next_link_status:
             return
         self._next_link_status = self.sim.time + LINK_STATUS_PERIOD_S

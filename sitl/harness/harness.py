@@ -14,7 +14,7 @@ benchmarks, tuning and Monte Carlo work. One controller sample ``k`` (period ``T
     motors    = airframe.allocate_normalised(applied)                held (ZOH) over [t_k, t_k+1)
     plant.step(...) n_sub times with dt = T / n_sub, fault torque disturbance added
 
-Faults (:mod:`sitl.faults`) that have a meaning without a link act as in the SITL: torque
+Faults (:mod:`sitl.vehicle.faults`) that have a meaning without a link act as in the SITL: torque
 disturbances (evaluated at every physics step), estimator latency, attitude stalls (the
 controller keeps the last estimate), gyro faults, model-scale changes. Link faults (packet loss,
 link latency) and reboots need the MAVLink server and are ignored here.
@@ -43,10 +43,10 @@ import numpy as np
 from ni_mav.airframe import Airframe, as_control_effectiveness
 from ni_mav.bench import metrics
 from ni_mav.control.angles import wrap_pi
-from sitl.faults import FaultSchedule
-from sitl.plant import PlantInput, VehicleState
-from sitl.scenarios import AXES, Scenario
-from sitl.sensors import AttitudeSensor, GyroSensor, SensorConfig
+from sitl.vehicle.faults import FaultSchedule
+from sitl.vehicle.plant import PlantInput, VehicleState
+from sitl.harness.scenarios import AXES, Scenario
+from sitl.vehicle.sensors import AttitudeSensor, GyroSensor, SensorConfig
 
 #: Tilt beyond which a run counts as diverged and stops [rad].
 DIVERGENCE_TILT = math.radians(80.0)
@@ -370,7 +370,7 @@ def run_closed_loop(controller, plant, airframe: Airframe, scenario: Scenario,
         :class:`RateSetpointAdapter` (``output = "rates"``). Must have ``rate_hz``; it is reset
         before the run.
     plant : Plant or str
-        A plant object, or a kind for :func:`sitl.plants.make_plant` (``"builtin"``, ``"jsbsim"``,
+        A plant object, or a kind for :func:`sitl.vehicle.plants.make_plant` (``"builtin"``, ``"jsbsim"``,
         ``"paper"``), which is then built with the scenario's plant overrides.
         A plant object is used as given (reusing one saves its set-up in batches); it must
         already have the scenario's overrides (checked where the plant exposes them).
@@ -453,7 +453,7 @@ def _run_job(job: dict) -> Trace:
 
 def _resolve_plant(plant, airframe: Airframe, scenario: Scenario):
     if isinstance(plant, str):
-        from sitl.plants import make_plant
+        from sitl.vehicle.plants import make_plant
 
         return make_plant(plant, airframe, **scenario.plant)
     for key, wanted in scenario.plant.items():

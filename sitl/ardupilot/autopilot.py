@@ -1,6 +1,6 @@
 """The SITL's emulated ArduCopter: modes, arming, GUIDED / GUIDED_NOGPS rules, its own loops.
 
-Pure: no sockets, no clock; same interface as :class:`sitl.autopilot.Autopilot` (the PX4
+Pure: no sockets, no clock; same interface as :class:`sitl.px4.autopilot.Autopilot` (the PX4
 flavour), driven by :mod:`sitl.simulation` with explicit simulated time ``now`` [s].
 
 Modes (ArduCopter numbers in ``custom_mode``; no RC is ever connected, sticks are "centred"):
@@ -8,11 +8,11 @@ Modes (ArduCopter numbers in ``custom_mode``; no RC is ever connected, sticks ar
 ================  ==============================================================================
 STABILIZE (0)     level attitude, yaw held, hover collective (centred throttle stick); idles
                   while landed. The mode a ground start boots in (``INITIAL_MODE``).
-ALT_HOLD (2)      level attitude, yaw held, climb rate from the throttle stick (:mod:`sitl.rc`:
+ALT_HOLD (2)      level attitude, yaw held, climb rate from the throttle stick (:mod:`sitl.shared.rc`:
                   ArduPilot SITL's receiver with the throttle at its minimum by default, so it
                   sinks at ``PILOT_SPEED_UP``, as measured on real ArduCopter SITL); no position
                   hold, so it drifts with any velocity it had.
-LOITER (5)        level-ish attitude from the loose position hold (:mod:`sitl.hold_control`) at
+LOITER (5)        level-ish attitude from the loose position hold (:mod:`sitl.shared.hold_control`) at
                   the entry point, climb rate from the stick as ALT_HOLD.
 BRAKE (17)        the position hold at the entry point, climb rate 0: no stick is read.
 GUIDED (4)        entry: stop and hold position (ArduCopter starts its velocity controller at 0);
@@ -56,13 +56,13 @@ from ni_mav.control.angles import euler_to_quaternion, quaternion_multiply, quat
 from ni_mav.control.ardupilot_cascade import (ArduPilotCascade, axis_angle_to_quaternion,
                                               sqrt_controller)
 from ni_mav.modes import ArduCopterMode
-from sitl.ardupilot_params import ATTITUDE_GAINS, ParameterStore, arducopter_param_specs
-from sitl.ardupilot_rules import AngleTarget, Rejection, interpret_attitude_target
-from sitl.autopilot import IDLE_THROTTLE, AttitudeTargetReport, AutopilotEvent
-from sitl.climb_rate import ClimbRateController, angle_boost
-from sitl.hold_control import HoldController, HoldTarget
-from sitl.land_detector import LandDetector
-from sitl.rc import RcInput, stick_climb_rate
+from sitl.ardupilot.parameters import ATTITUDE_GAINS, ParameterStore, arducopter_param_specs
+from sitl.ardupilot.rules import AngleTarget, Rejection, interpret_attitude_target
+from sitl.px4.autopilot import IDLE_THROTTLE, AttitudeTargetReport, AutopilotEvent
+from sitl.ardupilot.climb_rate import ClimbRateController, angle_boost
+from sitl.shared.hold_control import HoldController, HoldTarget
+from sitl.shared.land_detector import LandDetector
+from sitl.shared.rc import RcInput, stick_climb_rate
 
 Mode = ArduCopterMode
 FLOWN_MODES = frozenset({Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER, Mode.LAND,
@@ -259,7 +259,7 @@ class ArduCopterAutopilot(LandDetector):
         return False
 
     def handle_attitude_target(self, now: float, type_mask: int, q, body_rates, thrust) -> bool:
-        """``SET_ATTITUDE_TARGET`` with ArduCopter's rules (:mod:`sitl.ardupilot_rules`).
+        """``SET_ATTITUDE_TARGET`` with ArduCopter's rules (:mod:`sitl.ardupilot.rules`).
 
         Outside GUIDED / GUIDED_NOGPS it is ignored (``ignored_setpoints``). An ill-formed one
         is counted (``rejected_setpoints``) and "stops" guided: GUIDED holds position where it
@@ -284,7 +284,7 @@ class ArduCopterAutopilot(LandDetector):
 
         Parameters
         ----------
-        state : sitl.plant.VehicleState
+        state : sitl.vehicle.plant.VehicleState
             True state (position, velocity, ``landed`` as the land detector).
         gyro_measured : array_like, shape (3,)
             Gyro model [rad/s] (the rate loop's input).
@@ -356,7 +356,7 @@ class ArduCopterAutopilot(LandDetector):
             a.use_thrust = False
 
     def _pilot_climb_rate(self, mode: Mode) -> float:
-        """ALT_HOLD and LOITER: the throttle stick's climb-rate demand [m/s] (:mod:`sitl.rc`);
+        """ALT_HOLD and LOITER: the throttle stick's climb-rate demand [m/s] (:mod:`sitl.shared.rc`);
         BRAKE ignores the sticks."""
         rc = RcInput.from_params(self.params)
         if mode not in (Mode.ALT_HOLD, Mode.LOITER) or not rc.present:

@@ -48,7 +48,7 @@ WGS-84 normal gravity equals the airframe's ``g`` (JSBSim's gravity varies with 
 
 Additions made through a generated copy of the aircraft directory (a temporary directory of
 symbolic links plus three rewritten files): an ``<external_reactions>`` block with a body-frame
-moment and a NED force for the disturbances of :class:`~sitl.plant.PlantInput`, and the
+moment and a NED force for the disturbances of :class:`~sitl.vehicle.plant.PlantInput`, and the
 model-mismatch factors (``Mass.xml`` mass/inertia, ``DJI_9450.xml`` rotor inertia, which sets
 the rotor time constant).
 """
@@ -69,8 +69,8 @@ import numpy as np
 
 from ni_mav.airframe import Airframe
 from ni_mav.control.angles import euler_to_quaternion, quaternion_to_euler
-from sitl.dynamics import check_rig, check_scale
-from sitl.plant import PlantInput, VehicleState
+from sitl.vehicle.dynamics import check_rig, check_scale
+from sitl.vehicle.plant import PlantInput, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -256,7 +256,7 @@ def measure_esc_curve(ext_values=ESC_CURVE_EXT, settle_time: float = 1.5,
 
 # ------------------------------------------------------------------------------ the plant
 class JsbsimF450:
-    """JSBSim's F450 as a :class:`~sitl.plant.Plant`.
+    """JSBSim's F450 as a :class:`~sitl.vehicle.plant.Plant`.
 
     JSBSim keeps its own state, so :meth:`step` advances the one simulation this instance owns.
     Stepping from the state the previous call returned is cheap; stepping from any other state

@@ -6,7 +6,7 @@ PX4's rules, emulated here (PX4 user guide, "Offboard Mode"; commander ``COM_OF_
   exists (measured on real PX4 v1.13.3 and v1.15.4: no warm-up); ``warmup`` [s] can demand a
   stream of more than ``min_rate_hz`` for that long first (0 by default, as PX4);
 * in OFFBOARD, no set-point for ``loss_timeout`` (``COM_OF_LOSS_T``, 1.0 s) is a lost stream,
-  and the autopilot fails over (:mod:`sitl.px4_failsafe`).
+  and the autopilot fails over (:mod:`sitl.px4.failsafe`).
 
 "Streaming at more than ``min_rate_hz``" is checked exactly: every gap between consecutive
 set-points must be shorter than ``1 / min_rate_hz``. A longer gap restarts the warm-up.

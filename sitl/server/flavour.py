@@ -34,13 +34,13 @@ from typing import Callable, Mapping
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.ardupilot import FIRMWARE_VERSION, ArduCopterAutopilot
-from sitl.ardupilot_params import ArduPilotParameterTable
-from sitl.autopilot import Autopilot
-from sitl.commands import DATA_STREAMS, arducopter_mode_from_command, px4_mode_from_command
-from sitl.parameters import ParameterTable
-from sitl.streams import DEFAULT_RATES_HZ, OPTIONAL_STREAMS, StreamSchedule
-from sitl.telemetry import CAPABILITIES, FLIGHT_SW_VERSION, px4_base_mode
+from sitl.ardupilot.autopilot import FIRMWARE_VERSION, ArduCopterAutopilot
+from sitl.ardupilot.parameters import ArduPilotParameterTable
+from sitl.px4.autopilot import Autopilot
+from sitl.server.commands import DATA_STREAMS, arducopter_mode_from_command, px4_mode_from_command
+from sitl.px4.parameters import ParameterTable
+from sitl.server.streams import DEFAULT_RATES_HZ, OPTIONAL_STREAMS, StreamSchedule
+from sitl.server.telemetry import CAPABILITIES, FLIGHT_SW_VERSION, px4_base_mode
 
 #: ArduCopter's REQUEST_DATA_STREAM groups (``GCS_Common.cpp`` ``STREAM_*_msgs``), restricted to
 #: the messages the SITL builds. HIGHRES_IMU stands in for RAW_IMU / SCALED_IMU*.

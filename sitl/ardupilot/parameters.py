@@ -1,7 +1,7 @@
 """The ArduCopter parameters the SITL's ArduPilot flavour exposes, and their MAVLink encoding.
 
 The values live in a :class:`ParameterStore` owned by the autopilot
-(:class:`sitl.ardupilot.ArduCopterAutopilot`), which reads the live ones as it flies;
+(:class:`sitl.ardupilot.autopilot.ArduCopterAutopilot`), which reads the live ones as it flies;
 :class:`ArduPilotParameterTable` serves them over the parameter protocol the way ArduPilot does:
 
 * ``PARAM_VALUE.param_value`` carries the value cast to float, integers included
@@ -23,14 +23,14 @@ WPNAV_SPEED_DN     REAL32  150 cm/s  live: largest descent rate
 WPNAV_ACCEL_Z      REAL32  100 cm/s² live: LAND's approach to LAND_ALT_LOW (sqrt controller)
 LAND_SPEED         INT16   50 cm/s   live: final descent rate in LAND
 LAND_ALT_LOW       INT16   1000 cm   live: altitude below which LAND descends at LAND_SPEED
-PSC_POSZ_P         REAL32  1.0       live: altitude P of :mod:`sitl.climb_rate`
-PSC_VELZ_P         REAL32  5.0       live: climb-rate P of :mod:`sitl.climb_rate`
+PSC_POSZ_P         REAL32  1.0       live: altitude P of :mod:`sitl.ardupilot.climb_rate`
+PSC_VELZ_P         REAL32  5.0       live: climb-rate P of :mod:`sitl.ardupilot.climb_rate`
 ATC_ANG_*_P        REAL32  4.5       live: angle P (RLL, PIT, YAW)
 ATC_RAT_RLL/PIT_*  REAL32  P 0.135, I 0.135, D 0.0036   live: rate PID
 ATC_RAT_YAW_*      REAL32  P 0.18, I 0.018, D 0         live: yaw rate PID
 PILOT_SPEED_UP     INT16   250 cm/s  live: ALT_HOLD/LOITER stick climb rate at full throttle
 PILOT_SPEED_DN     INT16   0 cm/s    live: stick descent rate at zero throttle (0: PILOT_SPEED_UP)
-SITL_RC_PRESENT    INT8    1         live: the SITL's RC receiver model (:mod:`sitl.rc`)
+SITL_RC_PRESENT    INT8    1         live: the SITL's RC receiver model (:mod:`sitl.shared.rc`)
 SITL_RC_THROTTLE   REAL32  0.0       live: its throttle stick, 0..1 (0.5 centred)
 MOT_THST_HOVER     REAL32  vehicle   informative: hover throttle (the plant's true one)
 FRAME_CLASS        INT8    1         informative: quad
@@ -113,8 +113,8 @@ def arducopter_param_specs(airframe, guided_options: int, guided_timeout: float,
     """
     from ni_mav.control.ardupilot_cascade import (ARDUPILOT_ANGLE_P, ARDUPILOT_RATE_D,
                                                   ARDUPILOT_RATE_I, ARDUPILOT_RATE_P)
-    from sitl.airframe_params import ardupilot_frame_param_specs
-    from sitl.rc import RC_PARAM_DEFAULTS
+    from sitl.shared.airframe_params import ardupilot_frame_param_specs
+    from sitl.shared.rc import RC_PARAM_DEFAULTS
 
     defaults = {"angle_p": ARDUPILOT_ANGLE_P, "rate_p": ARDUPILOT_RATE_P,
                 "rate_i": ARDUPILOT_RATE_I, "rate_d": ARDUPILOT_RATE_D}

@@ -21,7 +21,7 @@ import numpy as np
 from ni_mav.airframe import Airframe
 from ni_mav.mixer import (ARDUPILOT_FRAME_TYPES, PX4_GEOMETRIES,
                           px4_allocator_mixer)
-from sitl.ardupilot_params import INT8, INT32, REAL32, ParamSpec
+from sitl.ardupilot.parameters import INT8, INT32, REAL32, ParamSpec
 
 #: PX4's default ``CA_ROTORn_KM`` magnitude (moment per unit thrust) [m].
 PX4_ROTOR_KM = 0.05

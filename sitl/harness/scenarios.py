@@ -1,4 +1,4 @@
-"""Named closed-loop scenarios for the offline harness (:mod:`sitl.harness`) and ``ni-mav sim``.
+"""Named closed-loop scenarios for the offline harness (:mod:`sitl.harness.harness`) and ``ni-mav sim``.
 
 A :class:`Scenario` says *what is flown*: the attitude reference as a function of time, the initial
 attitude, how long, which faults happen when, and optional overrides of the sensor model, the plant
@@ -22,7 +22,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from sitl.faults import FaultEvent
+from sitl.vehicle.faults import FaultEvent
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -30,7 +30,7 @@ AXES = ("roll", "pitch", "yaw")
 #: the ``disturbance`` rejection of a level hold.
 KINDS = ("step", "tracking", "disturbance")
 
-#: Keyword arguments of :func:`sitl.plants.make_plant` a scenario may override.
+#: Keyword arguments of :func:`sitl.vehicle.plants.make_plant` a scenario may override.
 PLANT_OVERRIDES = ("rig", "inertia_scale", "mass_scale", "motor_lag_scale")
 
 _ZERO = (0.0, 0.0, 0.0)
@@ -96,12 +96,12 @@ class Scenario:
         When the step or the disturbance starts [s]; metrics are timed from here.
     initial_euler : tuple of float
         Attitude the plant starts in, at rest [rad].
-    faults : tuple of sitl.faults.FaultEvent
+    faults : tuple of sitl.vehicle.faults.FaultEvent
         Fault events of the scenario (torque disturbances, stalls, gyro faults...).
     sensor_overrides : tuple of (str, object)
-        Fields of :class:`sitl.sensors.SensorConfig` replaced for this scenario (SI units).
+        Fields of :class:`sitl.vehicle.sensors.SensorConfig` replaced for this scenario (SI units).
     plant_overrides : tuple of (str, object)
-        Keyword arguments of :func:`sitl.plants.make_plant` (see :data:`PLANT_OVERRIDES`).
+        Keyword arguments of :func:`sitl.vehicle.plants.make_plant` (see :data:`PLANT_OVERRIDES`).
     rate_hz : float or None
         Controller rate for this scenario [Hz]; ``None`` keeps the service config's rate.
     """
@@ -181,7 +181,7 @@ class Scenario:
                        plant_overrides=tuple(sorted(merged_plant.items())), **changes)
 
     def apply_sensors(self, base):
-        """``base`` (a :class:`sitl.sensors.SensorConfig`) with this scenario's overrides."""
+        """``base`` (a :class:`sitl.vehicle.sensors.SensorConfig`) with this scenario's overrides."""
         fields = set(getattr(base, "__dataclass_fields__", {}))
         unknown = sorted(set(self.sensors) - fields)
         if unknown:

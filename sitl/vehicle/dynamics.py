@@ -23,7 +23,7 @@ world), body rates ``omega = (p, q, r)`` and the four rotor speeds ``w_i`` (PX4 
   yaw responses agree to 0.2 %); PX4 SIH and the paper's model omit it, ``rotor_reaction=False``
   does the same here. Compare the paper's model (Section 3.3, eq. ``state_space``), whose
   ``-J_r theta' g(u)`` / ``+J_r phi' g(u)`` terms are this gyroscopic torque with
-  ``g(u) = -Omega_s`` (see :mod:`sitl.paper_model`).
+  ``g(u) = -Omega_s`` (see :mod:`sitl.vehicle.paper_model`).
 * Translation: ``m v' = -R e_z sum f_i + m g e_z - D_v (v - v_wind) + F_dist``.
 * Ground plane at ``z = 0`` (free rig only): no penetration; an impact faster than
   ``crash_speed`` latches ``crashed``; on the ground the vehicle rests level (yaw kept), friction
@@ -47,7 +47,7 @@ import numpy as np
 
 from ni_mav.airframe import Airframe
 from ni_mav.control.angles import euler_to_quaternion, quaternion_to_euler
-from sitl.plant import PlantInput, VehicleState
+from sitl.vehicle.plant import PlantInput, VehicleState
 
 RIGS = ("free", "gimbal")
 DEFAULT_PHYSICS_RATE_HZ = 1000.0

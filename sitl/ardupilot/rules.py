@@ -16,7 +16,7 @@ Emulated from ArduCopter's ``GCS_MAVLINK_Copter::handle_message_set_attitude_tar
 An ill-formed message is not just dropped: ArduCopter calls ``mode_guided.init(true)``, which
 puts GUIDED into its velocity controller with zero velocity (the vehicle stops and holds); in
 GUIDED_NOGPS, whose ``run()`` always runs the angle controller, that leaves the last accepted
-target in force until ``GUID_TIMEOUT``. The autopilot (:mod:`sitl.ardupilot`) applies this.
+target in force until ``GUID_TIMEOUT``. The autopilot (:mod:`sitl.ardupilot.autopilot`) applies this.
 
 SITL choice beyond ArduPilot: non-finite rates or thrust are ill-formed too (ArduPilot's
 ``constrain_float`` would turn a NaN thrust into the middle of its range and pass NaN rates on).

@@ -4,15 +4,15 @@ Every builder reads the :class:`sitl.simulation.Simulation` at the current step 
 pymavlink message object (packed later, once per link). What each message carries:
 
 * ``ATTITUDE`` / ``ATTITUDE_QUATERNION``: angles from the attitude-estimator model
-  (:class:`sitl.sensors.AttitudeSensor`), rates from the gyro model
-  (:class:`sitl.sensors.GyroSensor`).
+  (:class:`sitl.vehicle.sensors.AttitudeSensor`), rates from the gyro model
+  (:class:`sitl.vehicle.sensors.GyroSensor`).
 * ``HIGHRES_IMU``: gyro model; accelerometer = true specific force in body axes; magnetometer =
   a fixed Earth field rotated into the body; barometer from the ISA at the true altitude.
 * ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``VFR_HUD``: true position and velocity
   (no position estimator), the global position by a flat-Earth map around :data:`HOME`.
 * ``ATTITUDE_TARGET``, ``SERVO_OUTPUT_RAW``, ``ACTUATOR_OUTPUT_STATUS``: the autopilot's reference
   and outputs; ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``: its state;
-  ``RC_CHANNELS``: the RC model (:mod:`sitl.rc`; PX4 sends none without a receiver).
+  ``RC_CHANNELS``: the RC model (:mod:`sitl.shared.rc`; PX4 sends none without a receiver).
 
 ``SYS_STATUS`` reports the SITL's counters: ``load`` is the real-time loop's load [permille],
 ``errors_comm`` the malformed datagrams/bytes refused on all links, ``errors_count1`` the
@@ -22,7 +22,7 @@ were addressed to another system, ``errors_count3`` messages refused by signing,
 flavour: SET_ATTITUDE_TARGET outside GUIDED/GUIDED_NOGPS, any SET_ACTUATOR_CONTROL_TARGET).
 
 What differs between the PX4 and ArduPilot flavours (``HEARTBEAT`` identity and ``base_mode``,
-``AUTOPILOT_VERSION``) comes from ``simulation.flavour`` (:mod:`sitl.flavour`).
+``AUTOPILOT_VERSION``) comes from ``simulation.flavour`` (:mod:`sitl.server.flavour`).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.control.angles import euler_to_quaternion, quaternion_to_rotation
 from ni_mav.modes import Px4MainMode, px4_decode
-from sitl.rc import rc_channels_message
+from sitl.shared.rc import rc_channels_message
 
 #: Home position: PX4 SITL's default (Zurich), latitude/longitude [deg] and altitude AMSL [m].
 HOME = (47.397742, 8.545594, 488.0)
@@ -130,7 +130,7 @@ class Telemetry:
             mode, autopilot.system_status, 3)
 
     def rc_channels(self):
-        """``RC_CHANNELS`` from the RC model (:mod:`sitl.rc`); None where none is sent."""
+        """``RC_CHANNELS`` from the RC model (:mod:`sitl.shared.rc`); None where none is sent."""
         return rc_channels_message(self.sim.autopilot.rc, self._boot_ms,
                                    ardupilot=self.sim.flavour.name == "ardupilot")
 

@@ -1,7 +1,7 @@
 """The contract every SITL plant follows: a pure ``step(state, command, dt) -> state``.
 
 Plants know physics only: no sockets, no clock, no MAVLink. The MAVLink emulation
-(:mod:`sitl.mavlink_server`) and the offline harness (:mod:`sitl.harness`) drive them.
+(:mod:`sitl.server.mavlink_server`) and the offline harness (:mod:`sitl.harness.harness`) drive them.
 
 Frames and units: world NED, body FRD, SI; quaternions ``[w, x, y, z]`` body-to-world.
 Rotor order is PX4 quad-X (1 front-right, 2 rear-left, 3 front-left, 4 rear-right).
@@ -92,7 +92,7 @@ class VehicleState:
 
 
 class Plant(Protocol):
-    """What :mod:`sitl.harness` and :mod:`sitl.mavlink_server` need from a plant."""
+    """What :mod:`sitl.harness.harness` and :mod:`sitl.server.mavlink_server` need from a plant."""
 
     name: str
 

@@ -13,10 +13,10 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.airframe_params import px4_airframe_param_specs
-from sitl.ardupilot_params import ParamSpec, StoreParameterTable
-from sitl.px4_failsafe import px4_param_defaults
-from sitl.rc import RC_PARAM_DEFAULTS
+from sitl.shared.airframe_params import px4_airframe_param_specs
+from sitl.ardupilot.parameters import ParamSpec, StoreParameterTable
+from sitl.px4.failsafe import px4_param_defaults
+from sitl.shared.rc import RC_PARAM_DEFAULTS
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
@@ -26,12 +26,12 @@ def px4_param_specs(version: str, airframe, system_id: int) -> tuple[ParamSpec, 
     """The SITL's PX4 parameters of ``version`` ("1.13" or "1.15"), with PX4's defaults.
 
     ``SYS_AUTOSTART`` and (v1.15) ``CA_ROTOR*`` describe the airframe and its mixer
-    (:mod:`sitl.airframe_params`); ``MPC_THR_HOVER`` starts at the airframe's hover throttle and
+    (:mod:`sitl.shared.airframe_params`); ``MPC_THR_HOVER`` starts at the airframe's hover throttle and
     the simulation sets it to the vehicle's true one (PX4's hover-thrust estimator).
 
-    Live ones change the SITL's behaviour: the OFFBOARD failsafe set (:mod:`sitl.px4_failsafe`:
+    Live ones change the SITL's behaviour: the OFFBOARD failsafe set (:mod:`sitl.px4.failsafe`:
     ``COM_OF_LOSS_T``, ``COM_OBL_ACT`` on v1.13 only, ``COM_OBL_RC_ACT``, ``COM_RCL_EXCEPT``) and
-    the SITL's RC model (:mod:`sitl.rc`: ``SITL_RC_PRESENT``, ``SITL_RC_THROTTLE``). The others
+    the SITL's RC model (:mod:`sitl.shared.rc`: ``SITL_RC_PRESENT``, ``SITL_RC_THROTTLE``). The others
     are informative and keep any value written.
     """
     failsafe = px4_param_defaults(version)

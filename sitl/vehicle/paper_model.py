@@ -27,7 +27,7 @@ and ``b2 u3 = tau_y/Jy`` exactly: the X-frame torques enter the paper's equation
 the choice of ``l`` cancels; the '+' mixing itself is replaced by the X allocation.
 
 ``g(u)``, the paper's residual rotor speed, is not defined in the paper. Matching its gyroscopic
-terms to the rigid-body law ``-omega x h_r`` (see :mod:`sitl.dynamics`) at small angles fixes
+terms to the rigid-body law ``-omega x h_r`` (see :mod:`sitl.vehicle.dynamics`) at small angles fixes
 ``g(u) = -sum_i s_i w_i`` (``s_i`` = +1 for a counter-clockwise rotor): with PX4 quad-X spins
 ``(+1, +1, -1, -1)``, ``g(u) = -w1 - w2 + w3 + w4``.
 
@@ -35,10 +35,10 @@ Additions needed to make it comparable with the other plants (all documented):
 * first-order motor lag on rotor speed (``tau_m`` from the airframe), as in the built-in plant;
 * external torque disturbances enter as ``tau_dist / J`` per axis (the paper's small-angle
   identification of body and Euler torques), force disturbances as ``F / m``;
-* the same ground plane and crash rule as :mod:`sitl.dynamics`; the gimbal rig locks translation.
+* the same ground plane and crash rule as :mod:`sitl.vehicle.dynamics`; the gimbal rig locks translation.
 No drag: the paper's model has none.
 
-Conversion to and from :class:`~sitl.plant.VehicleState`: Euler angles <-> quaternion (ZYX),
+Conversion to and from :class:`~sitl.vehicle.plant.VehicleState`: Euler angles <-> quaternion (ZYX),
 Euler rates <-> body rates by ``omega = W(eta) eta'`` (:func:`ni_mav.control.angles.euler_rate_matrix`).
 Integrated with the same fixed-step RK4 as the built-in plant (see there for why hand-written).
 """
@@ -51,8 +51,8 @@ import numpy as np
 
 from ni_mav.airframe import Airframe
 from ni_mav.control.angles import euler_rate_matrix, euler_to_quaternion, quaternion_to_euler
-from sitl.dynamics import apply_model_scales, check_rig
-from sitl.plant import PlantInput, VehicleState
+from sitl.vehicle.dynamics import apply_model_scales, check_rig
+from sitl.vehicle.plant import PlantInput, VehicleState
 
 
 class PaperModel:

@@ -1,6 +1,6 @@
 """The SITL's MAVLink links: UDP (``udpout``/``udpin``, spelled as in pymavlink's mavutil), a pty.
 
-A link moves bytes only; the MAVLink codec, streams and faults live in :mod:`sitl.mavlink_server`.
+A link moves bytes only; the MAVLink codec, streams and faults live in :mod:`sitl.server.mavlink_server`.
 
 * ``udpout:HOST:PORT`` - send to ``HOST:PORT`` from an ephemeral local port and listen on it.
   Like PX4, the destination follows whoever talks to us: valid MAVLink from another address makes

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 
 from ni_mav.airframe import Airframe
-from sitl.plant import Plant
+from sitl.vehicle.plant import Plant
 
 log = logging.getLogger(__name__)
 
@@ -27,8 +27,8 @@ def make_plant(kind: str, airframe: Airframe, rig: str = "free", **options) -> P
     Parameters
     ----------
     kind : {"builtin", "jsbsim", "paper"}
-        :class:`~sitl.dynamics.RigidBodyQuadrotor`, :class:`~sitl.jsbsim_plant.JsbsimF450` or
-        :class:`~sitl.paper_model.PaperModel`.
+        :class:`~sitl.vehicle.dynamics.RigidBodyQuadrotor`, :class:`~sitl.vehicle.jsbsim_plant.JsbsimF450` or
+        :class:`~sitl.vehicle.paper_model.PaperModel`.
     airframe : Airframe
     rig : {"free", "gimbal"}
     **options
@@ -50,19 +50,19 @@ def make_plant(kind: str, airframe: Airframe, rig: str = "free", **options) -> P
         raise ValueError(f"plant {kind!r} takes no option {unknown[0]!r}; "
                          f"allowed: rig, {', '.join(OPTIONS[kind])}")
     if kind == "builtin":
-        from sitl.dynamics import RigidBodyQuadrotor
+        from sitl.vehicle.dynamics import RigidBodyQuadrotor
 
         options.pop("physics_rate_hz", None)
         return RigidBodyQuadrotor(airframe, rig=rig, **options)
     if kind == "paper":
-        from sitl.paper_model import PaperModel
+        from sitl.vehicle.paper_model import PaperModel
 
         options.pop("physics_rate_hz", None)
         wind = options.pop("wind_ned", None)
         if wind is not None and any(float(v) != 0.0 for v in wind):
             log.warning("the paper model has no drag: wind %s is ignored", tuple(wind))
         return PaperModel(airframe, rig=rig, **options)
-    from sitl.jsbsim_plant import JsbsimF450
+    from sitl.vehicle.jsbsim_plant import JsbsimF450
 
     return JsbsimF450(airframe, rig=rig, **options)
 

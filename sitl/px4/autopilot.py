@@ -1,20 +1,20 @@
 """The SITL's emulated PX4 autopilot: arming, flight modes, OFFBOARD rules and its own cascade.
 
-Pure: no sockets, no clock. The MAVLink server (:mod:`sitl.mavlink_server`) and tests drive it
+Pure: no sockets, no clock. The MAVLink server (:mod:`sitl.server.mavlink_server`) and tests drive it
 with explicit simulated time ``now`` [s]: ``handle_*`` for each incoming command or set-point,
 :meth:`Autopilot.step` once per physics step for the four motor commands, and
 :meth:`Autopilot.pop_events` for the STATUSTEXT messages to send.
 
-What each navigation state does (RC: :mod:`sitl.rc`, absent by default as in PX4's own SITL):
+What each navigation state does (RC: :mod:`sitl.shared.rc`, absent by default as in PX4's own SITL):
 
 =================  =============================================================================
-``AUTO.LOITER``,   "HOLD": level attitude and altitude/position hold (:mod:`sitl.hold_control`)
+``AUTO.LOITER``,   "HOLD": level attitude and altitude/position hold (:mod:`sitl.shared.hold_control`)
 ``AUTO.RTL``       through the PX4 attitude cascade (RTL holds where it is: no return flight is
                    modelled). On the ground (landed, target below 0.3 m) the motors idle.
 ``AUTO.LAND``      position hold, the target descending at ``MPC_LAND_SPEED``; disarms 2 s after
                    touch-down (``COM_DISARM_LAND``).
 ``POSCTL``,        the hold, with the target height moving at the throttle stick's climb rate
-``ALTCTL``         (:func:`sitl.rc.stick_climb_rate`, ``MPC_Z_VEL_MAX_UP/DN``); without RC the
+``ALTCTL``         (:func:`sitl.shared.rc.stick_climb_rate`, ``MPC_Z_VEL_MAX_UP/DN``); without RC the
                    stick reads low and the vehicle descends (seen on v1.15.4 after an offboard
                    loss: 10 m in about 11 s).
 ``STABILIZED``,    level attitude (yaw held) with the hover collective, as PX4 with centred
@@ -26,7 +26,7 @@ What each navigation state does (RC: :mod:`sitl.rc`, absent by default as in PX4
                    with body rates only through the rate loop.
 =================  =============================================================================
 
-PX4's OFFBOARD rules and failsafes (:mod:`sitl.offboard`, :mod:`sitl.px4_failsafe`): OFFBOARD is
+PX4's OFFBOARD rules and failsafes (:mod:`sitl.px4.offboard`, :mod:`sitl.px4.failsafe`): OFFBOARD is
 accepted as soon as a set-point younger than ``COM_OF_LOSS_T`` exists; it becomes the *main
 state*, and the *navigation state* (what ``HEARTBEAT.custom_mode`` reports) follows it unless a
 failsafe holds it elsewhere: no RC with ``COM_RCL_EXCEPT`` bit 2 clear (the vehicle stays where it
@@ -55,14 +55,14 @@ from ni_mav.control.angles import quaternion_to_euler
 from ni_mav.control.px4_cascade import Px4Cascade
 from ni_mav.modes import (PX4_HOLD, PX4_MANUAL, PX4_OFFBOARD, Px4MainMode, px4_custom_mode, px4_decode,
                           px4_mode_name)
-from sitl import px4_failsafe as fs
-from sitl.ardupilot_params import ParameterStore
-from sitl.hold_control import HoldController, HoldTarget
-from sitl.land_detector import LandDetector
-from sitl.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
-from sitl.airframe_params import px4_airframe
-from sitl.parameters import px4_param_specs
-from sitl.rc import RcInput, stick_climb_rate
+from sitl.px4 import failsafe as fs
+from sitl.ardupilot.parameters import ParameterStore
+from sitl.shared.hold_control import HoldController, HoldTarget
+from sitl.shared.land_detector import LandDetector
+from sitl.px4.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
+from sitl.shared.airframe_params import px4_airframe
+from sitl.px4.parameters import px4_param_specs
+from sitl.shared.rc import RcInput, stick_climb_rate
 
 #: SET_ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK).
 IGNORE_ROLL_RATE = 1
@@ -348,7 +348,7 @@ class Autopilot(LandDetector):
 
         Parameters
         ----------
-        state : sitl.plant.VehicleState
+        state : sitl.vehicle.plant.VehicleState
             True state (position and velocity for HOLD, ``landed`` as the land detector).
         gyro_measured : array_like, shape (3,)
             Body rates from the gyro model [rad/s] (the cascade's rate loop uses them).

@@ -1,0 +1,1 @@
+"""The offline closed loop in simulated time, its scenarios, and the truth log."""

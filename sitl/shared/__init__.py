@@ -1,0 +1,2 @@
+"""What the emulated autopilots share: hold and land logic, the RC model, the airframe
+parameters."""
