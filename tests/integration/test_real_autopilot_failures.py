@@ -238,7 +238,12 @@ def test_px4_reentering_offboard_by_itself_flies_the_closed_loop_law(tmp_path):
     assert "OFFBOARD" in engaged.reason
     columns = read_loop_csv(next((tmp_path / "restarted").glob("ni-mav-*.csv")))
     standby = (np.array(columns["state"]) == "STANDBY") & np.isfinite(columns["latency"])
-    assert standby.sum() >= 10                # streamed briefly: PX4 switched, the poll saw it
+    # PX4 re-entered OFFBOARD on the STANDBY set-points, before the service saw it and went
+    # ACTIVE (the CSV's boot_ms is ATTITUDE's time_boot_ms, the truth log's clock): how many
+    # STANDBY samples that took depends only on when the 5 Hz mode poll fell.
+    active_rows = np.flatnonzero(np.array(columns["state"]) == "ACTIVE")
+    assert standby.sum() >= 1 and active_rows.size
+    assert float(columns["boot_ms"][active_rows[0]]) / 1000.0 >= boot[reentry]
     # The law's output, never the exact zero torque of the old open-loop safe set-point.
     assert np.all(np.array(columns["torque_x"])[standby] != 0.0)
 
