@@ -24,35 +24,15 @@ import numpy as np
 
 from ni_mav.control.angles import (quaternion_conjugate, quaternion_multiply,
                                    quaternion_to_rotation, wrap_pi)
+from ni_mav.control.ardupilot_math import (quaternion_to_rotation_vector, rotate_by_body_rates,
+                                           sqrt_controller)
 
 #: ATC_INPUT_TC default [s].
 ARDUPILOT_INPUT_TC = 0.15
 
 
-def quaternion_to_rotation_vector(q) -> np.ndarray:
-    """Axis-angle vector [rad] of a unit quaternion ``[w, x, y, z]`` (``Quaternion::to_axis_angle``)."""
-    q = np.asarray(q, dtype=float)
-    if q[0] < 0.0:
-        q = -q
-    sin_half = float(np.linalg.norm(q[1:]))
-    if sin_half < 1e-12:
-        return 2.0 * q[1:]
-    angle = 2.0 * np.arctan2(sin_half, q[0])
-    return q[1:] / sin_half * angle
-
-
-def rotation_vector_to_quaternion(v) -> np.ndarray:
-    """Unit quaternion of an axis-angle vector [rad] (``Quaternion::from_axis_angle``)."""
-    v = np.asarray(v, dtype=float)
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]]) / np.sqrt(1.0 + 0.25 * angle**2)
-    axis = v / angle
-    return np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * axis])
-
-
 def input_shaping_angle(error: float, input_tc: float, accel_max: float, target_ang_vel: float,
-                        dt: float, sqrt_controller) -> float:
+                        dt: float) -> float:
     """``AC_AttitudeControl::input_shaping_angle`` (no rate limit): the target's new angular
     velocity [rad/s] for an ``error`` [rad] still to go."""
     desired = sqrt_controller(error, 1.0 / max(input_tc, 0.01), accel_max, dt)
@@ -76,12 +56,9 @@ class InputShaper:
     """
 
     def __init__(self, rate_hz: float, accel_max_cdss, input_tc: float = ARDUPILOT_INPUT_TC) -> None:
-        from ni_mav.control.ardupilot_cascade import sqrt_controller
-
         self.period = 1.0 / float(rate_hz)
         self.accel_max = np.deg2rad(np.asarray(accel_max_cdss, dtype=float) / 100.0)
         self.input_tc = float(input_tc)
-        self._sqrt_controller = sqrt_controller
         self.reset()
 
     def reset(self) -> None:
@@ -102,14 +79,12 @@ class InputShaper:
         q_body = np.asarray(q_body, dtype=float)
         if self.target is None:
             self.target = q_body.copy()
-        step = rotation_vector_to_quaternion(self.ang_vel * self.period)
-        self.target = quaternion_multiply(self.target, step)
-        self.target /= np.linalg.norm(self.target)
+        self.target = rotate_by_body_rates(self.target, self.ang_vel, self.period)
         error = quaternion_to_rotation_vector(
             quaternion_multiply(quaternion_conjugate(self.target), np.asarray(q_desired, float)))
         self.ang_vel = np.array([
             input_shaping_angle(wrap_pi(error[i]), self.input_tc, self.accel_max[i],
-                                self.ang_vel[i], self.period, self._sqrt_controller)
+                                self.ang_vel[i], self.period)
             for i in range(3)])
         target_to_body = quaternion_multiply(quaternion_conjugate(q_body), self.target)
         feed_forward = quaternion_to_rotation(target_to_body) @ self.ang_vel

@@ -52,9 +52,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.airframe import Airframe
-from ni_mav.control.angles import euler_to_quaternion, quaternion_multiply, quaternion_to_euler
-from ni_mav.control.ardupilot_cascade import (ArduPilotCascade, axis_angle_to_quaternion,
-                                              sqrt_controller)
+from ni_mav.control.angles import euler_to_quaternion, quaternion_to_euler
+from ni_mav.control.ardupilot_cascade import ArduPilotCascade
+from ni_mav.control.ardupilot_math import rotate_by_body_rates, sqrt_controller
 from ni_mav.modes import ArduCopterMode
 from sitl.ardupilot.parameters import ATTITUDE_GAINS, ParameterStore, arducopter_param_specs
 from sitl.ardupilot.rules import AngleTarget, Rejection, interpret_attitude_target
@@ -334,10 +334,10 @@ class ArduCopterAutopilot(LandDetector):
         if self._landed and (a.thrust if a.use_thrust else climb) <= 0.0:
             return self._idle(attitude)
         if a.quaternion is None:
-            q_target = _rotate(self.attitude_target, a.rates, self.period)
+            q_target = rotate_by_body_rates(self.attitude_target, a.rates, self.period)
         else:
             q_target = a.quaternion
-            a.quaternion = _rotate(a.quaternion, a.rates, self.period)
+            a.quaternion = rotate_by_body_rates(a.quaternion, a.rates, self.period)
         if a.use_thrust:
             throttle = min(max(angle_boost(a.thrust, attitude[0], attitude[1]), 0.0), 1.0)
         else:
@@ -521,12 +521,3 @@ def _level(q) -> np.ndarray:
     """Level attitude with the heading of ``q`` (``from_euler(0, 0, yaw)``)."""
     return euler_to_quaternion([0.0, 0.0, float(quaternion_to_euler(q)[2])])
 
-
-def _rotate(q, body_rates, dt: float) -> np.ndarray:
-    """``q`` advanced by body rates [rad/s] for ``dt`` [s] (``q * from_axis_angle(w dt)``)."""
-    rotation = np.asarray(body_rates, dtype=float) * dt
-    angle = float(np.linalg.norm(rotation))
-    if angle == 0.0:
-        return np.asarray(q, dtype=float)
-    result = quaternion_multiply(q, axis_angle_to_quaternion(rotation / angle, angle))
-    return result / np.linalg.norm(result)
