@@ -48,8 +48,13 @@ def normalised_torque(torque, effectiveness) -> np.ndarray:
 
 def actuator_controls(torque, thrust: float, effectiveness) -> np.ndarray:
     """``controls[0..7]`` of SET_ACTUATOR_CONTROL_TARGET from body torque [N m] and thrust [0..1]."""
+    return controls_from_normalised(normalised_torque(torque, effectiveness), thrust)
+
+
+def controls_from_normalised(normalised, thrust: float) -> np.ndarray:
+    """``controls[0..7]`` from normalised torque (clipped to [-1, 1]) and thrust [0..1]."""
     controls = np.zeros(8)
-    controls[:3] = np.clip(normalised_torque(torque, effectiveness), -1.0, 1.0)
+    controls[:3] = np.clip(normalised, -1.0, 1.0)
     controls[3] = np.clip(thrust, 0.0, 1.0)
     return controls
 
@@ -60,7 +65,12 @@ def body_rates(torque, effectiveness, rate_p, max_rate) -> np.ndarray:
     ``rate_p`` is the autopilot's rate-loop P gain [normalised torque per rad/s]; a rate loop
     ``u = P (rate_sp - rate)`` then starts out with the normalised torque the NI law asked for.
     """
-    rates = normalised_torque(torque, effectiveness) / np.asarray(rate_p, dtype=float)
+    return rates_from_normalised(normalised_torque(torque, effectiveness), rate_p, max_rate)
+
+
+def rates_from_normalised(normalised, rate_p, max_rate) -> np.ndarray:
+    """Body-rate set-points [rad/s] from normalised torque: ``normalised / rate_p``, clipped."""
+    rates = np.asarray(normalised, dtype=float) / np.asarray(rate_p, dtype=float)
     return np.clip(rates, -np.asarray(max_rate), np.asarray(max_rate))
 
 
@@ -91,8 +101,7 @@ class OutputEncoder:
         if mode not in ("actuator", "rates", "attitude"):
             raise ValueError(f"unknown output mode {mode!r}")
         self.mode = mode
-        self.effectiveness = airframe.control_effectiveness
-        self.hover = float(airframe.hover_throttle)
+        self.use_airframe(airframe)
         self.rate_p = np.asarray(output.rate_loop_p, dtype=float)
         self.max_rate = np.asarray(output.max_rate, dtype=float)
         self.mav = mav
@@ -102,8 +111,12 @@ class OutputEncoder:
         self.check: Callable | None = None
 
     def use_airframe(self, airframe) -> None:
-        """Encode for the airframe as the vehicle flies it (its mixer's units, its hover)."""
-        self.effectiveness = airframe.control_effectiveness
+        """Encode for the airframe as the vehicle flies it (its mixer's units, its hover).
+
+        Torque is normalised with the airframe's cached inverse effectiveness
+        (:meth:`ni_mav.airframe.Airframe.normalise_torque`): no matrix is solved per tick.
+        """
+        self._normalise = airframe.normalise_torque
         self.hover = float(airframe.hover_throttle)
 
     def use_autopilot_rules(self, hover: float, rate_p, check: Callable | None = None) -> None:
@@ -135,10 +148,10 @@ class OutputEncoder:
             self.substituted += 1
             return self.safe(yaw)
         if self.mode == "actuator":
-            controls = actuator_controls(torque, thrust, self.effectiveness)
+            controls = controls_from_normalised(self._normalise(torque), thrust)
             message = self._actuator(controls)
         elif self.mode == "rates":
-            rates = body_rates(torque, self.effectiveness, self.rate_p, self.max_rate)
+            rates = rates_from_normalised(self._normalise(torque), self.rate_p, self.max_rate)
             message = self._attitude_target(IDENTITY_QUATERNION, rates, thrust, IGNORE_ATTITUDE)
         else:
             message = self._attitude_target(euler_to_quaternion(reference), (0.0, 0.0, 0.0), thrust,
@@ -151,7 +164,7 @@ class OutputEncoder:
     def safe(self, yaw: float):
         """The mode's safe set-point: zero torque / zero rates / level at ``yaw``; hover thrust."""
         if self.mode == "actuator":
-            return self._actuator(actuator_controls((0.0, 0.0, 0.0), self.hover, self.effectiveness))
+            return self._actuator(controls_from_normalised((0.0, 0.0, 0.0), self.hover))
         if self.mode == "rates":
             return self._attitude_target(IDENTITY_QUATERNION, (0.0, 0.0, 0.0), self.hover,
                                          IGNORE_ATTITUDE)
