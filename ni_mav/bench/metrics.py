@@ -98,6 +98,18 @@ def settling_time(t, y, reference, band: float = SETTLING_BAND) -> float | None:
     return float(ts[k] + frac * (ts[k + 1] - ts[k]))
 
 
+def centred_mean(t, values, span: float) -> np.ndarray:
+    """``values`` averaged over a centred window of ``span`` [s] (edges: the shorter window).
+
+    Used before :func:`settling_time` on a noisy measured angle, so that one sample at the noise
+    floor does not decide when the response entered the band.
+    """
+    count = max(1, int(round(span / float(np.median(np.diff(t))))))
+    kernel = np.ones(count)
+    return np.convolve(values, kernel, mode="same") / np.convolve(np.ones_like(values), kernel,
+                                                                  mode="same")
+
+
 def overshoot(t, y, reference) -> float:
     """Peak overshoot beyond the target as a fraction of ``|A|`` (0 when there is none)."""
     ts, ys, start, amplitude = _step(t, y, reference)

@@ -52,8 +52,7 @@ def expected_allocator(airframe: Airframe) -> Mixer:
     """The table PX4 v1.14+ would compute for the file's frame (its own geometry of that name)."""
     if airframe.frame == "table":
         return airframe.mixer
-    positions, spins, cm = PX4_GEOMETRIES[airframe.frame]
-    return px4_allocator_mixer(positions, np.asarray(spins, dtype=float) * cm)
+    return _px4_allocator_of(airframe.frame)
 
 
 def mismatch(airframe: Airframe, vehicle_frame: str, evidence: str) -> ConfigError:
@@ -138,9 +137,12 @@ def adopt_hover_throttle(airframe: Airframe, autopilot: str,
             f"{100.0 * (value / model - 1.0):+.1f} %)")
 
 
+def _px4_allocator_of(frame: str) -> Mixer:
+    """The table PX4's allocator makes of PX4's own geometry of ``frame``."""
+    positions, spins, cm = PX4_GEOMETRIES[frame]
+    return px4_allocator_mixer(positions, np.asarray(spins, dtype=float) * cm)
+
+
 def _closest_px4_frame(vehicle: Mixer) -> str | None:
-    for name, (positions, spins, cm) in PX4_GEOMETRIES.items():
-        candidate = px4_allocator_mixer(positions, np.asarray(spins, dtype=float) * cm)
-        if vehicle.agrees_with(candidate, TABLE_TOLERANCE):
-            return name
-    return None
+    return next((name for name in PX4_GEOMETRIES
+                 if vehicle.agrees_with(_px4_allocator_of(name), TABLE_TOLERANCE)), None)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from ni_mav.airframe import Airframe
-from ni_mav.bench.metrics import overshoot, rise_time, settling_time
+from ni_mav.bench.metrics import centred_mean, overshoot, rise_time, settling_time
 from ni_mav.config import ScriptStep, default_airframe_path, default_config_path, load_config
 from ni_mav.records import read_loop_csv
 from ni_mav.service.testing import engaged_for, fly
@@ -31,13 +31,6 @@ DEFAULT = load_config(default_config_path())
 JMAVSIM = default_config_path().parent / "sitl-jmavsim.toml"
 STEP = math.radians(10.0)
 REAL_PX4_ATTITUDE = {"rise": (0.21, 0.23), "settling": (0.34, 0.43), "overshoot": (0.0, 0.6)}
-
-
-def centred_mean(t, values, span: float = 0.1):
-    count = max(1, int(round(span / float(np.median(np.diff(t))))))
-    kernel = np.ones(count)
-    return np.convolve(values, kernel, mode="same") / np.convolve(np.ones_like(values), kernel,
-                                                                  mode="same")
 
 
 def step_response(tmp_path, axis: int) -> dict:
@@ -63,7 +56,7 @@ def step_response(tmp_path, axis: int) -> dict:
     tw, angle = t[window], truth["euler"][window, axis]
     goal = np.full_like(tw, STEP)
     return {"rise": rise_time(tw, angle, goal),
-            "settling": settling_time(tw, centred_mean(tw, angle), goal),
+            "settling": settling_time(tw, centred_mean(tw, angle, 0.1), goal),
             "overshoot": 100.0 * overshoot(tw, angle, goal)}
 
 

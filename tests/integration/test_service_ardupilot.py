@@ -18,7 +18,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from ni_mav.bench.metrics import overshoot, rise_time, settling_time
+from ni_mav.bench.metrics import centred_mean, overshoot, rise_time, settling_time
 from ni_mav.config import ScriptStep, default_config_path, load_config
 from ni_mav.records import read_loop_csv
 from ni_mav.service.ardupilot.target import message_problems
@@ -135,14 +135,6 @@ class StepMetrics:
 #: after the step, in an otherwise 0.45 s settling) does not decide it. Rise and overshoot use
 #: the raw roll.
 SETTLING_SMOOTHING_S = 0.1
-
-
-def centred_mean(t, values, span: float):
-    """``values`` averaged over a centred window of ``span`` [s] (edges: the shorter window)."""
-    count = max(1, int(round(span / float(np.median(np.diff(t))))))
-    kernel = np.ones(count)
-    return np.convolve(values, kernel, mode="same") / np.convolve(np.ones_like(values), kernel,
-                                                                  mode="same")
 
 
 def step_metrics(flight, truth) -> StepMetrics:

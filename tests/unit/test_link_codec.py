@@ -102,15 +102,18 @@ def test_unknown_message_ids_are_counted_not_received():
     assert counters.unknown == 1 and counters.received == 0
 
 
-def link_node_status_frame(seq: int = 0, crc_extra: int = 117) -> bytes:
-    """A MAVLink 2 LINK_NODE_STATUS (id 8, 36-byte payload) as PX4 sends it every second."""
-    from ni_mav.link.codec import x25crc
+def link_node_status_frame(crc_extra: int = 117) -> bytes:
+    """A LINK_NODE_STATUS as the SITL's PX4 sends it every second; another ``crc_extra`` spoils
+    its checksum."""
+    from sitl.px4 import link_node_status
 
-    payload = bytes(36)
-    header = bytes([0xFD, len(payload), 0, 0, seq, 1, 1]) + (8).to_bytes(3, "little")
-    crc = x25crc(header[1:] + payload)
+    frame = link_node_status.link_node_status_frame(0, 1, 1, 0, 0, 0, 0)
+    if crc_extra == link_node_status.CRC_EXTRA:
+        return frame
+    from ni_mav.link.codec import x25crc
+    crc = x25crc(frame[1:-2])
     crc.accumulate(bytes([crc_extra]))
-    return header + payload + crc.crc.to_bytes(2, "little")
+    return frame[:-2] + crc.crc.to_bytes(2, "little")
 
 
 def test_px4_link_node_status_is_normal_traffic_not_unknown():

@@ -69,10 +69,8 @@ class ClimbRateLimits:
     @classmethod
     def from_params_cm(cls, speed_up_cm: float | None, speed_down_cm: float | None) -> "ClimbRateLimits":
         """From the parameters in cm/s (None or non-positive -> ArduCopter's default)."""
-        def metres(value, default):
-            return float(value) / 100.0 if value is not None and math.isfinite(value) and value > 0 \
-                else default
-        return cls(metres(speed_up_cm, DEFAULT_SPEED_UP), metres(speed_down_cm, DEFAULT_SPEED_DOWN))
+        return cls.from_speeds(*(None if v is None else float(v) / 100.0
+                                 for v in (speed_up_cm, speed_down_cm)))
 
 
 def semantics_from_guid_options(value: float | None) -> ThrustSemantics:
