@@ -133,6 +133,10 @@ class ThrustConfig:
     #: demand per metre of height error [1/s] and its limit [m/s].
     ardupilot_climb_gain: float = 1.0
     ardupilot_max_climb_rate: float = 1.0
+    #: Take-off after the service armed a landed vehicle (``altitude`` mode only): climb this far
+    #: above the height at engagement [m] (0: no take-off), at this rate [m/s].
+    takeoff_height: float = 0.0
+    takeoff_climb_rate: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -395,7 +399,14 @@ def _parse_thrust(table: Table) -> ThrustConfig:
                                           unit="1/s"),
         ardupilot_max_climb_rate=table.number("ardupilot_max_climb_rate", 1.0, 0.0, 10.0,
                                               low_open=True, unit="m/s"),
+        takeoff_height=table.number("takeoff_height_m", 0.0, 0.0, 100.0, unit="m"),
+        takeoff_climb_rate=table.number("takeoff_climb_rate_mps", 0.5, 0.0, 3.0, low_open=True,
+                                        unit="m/s"),
     )
+    if thrust.takeoff_height > 0.0 and thrust.mode != "altitude":
+        raise table.error("takeoff_height_m", thrust.takeoff_height,
+                          f"0 unless mode = \"altitude\" (a take-off needs the height hold; "
+                          f"mode = {thrust.mode!r})")
     from ni_mav.service.thrust import altitude_dc_gain_margin
 
     if altitude_dc_gain_margin(thrust.altitude_kp, thrust.altitude_phi) <= 0.0:

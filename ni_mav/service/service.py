@@ -36,6 +36,7 @@ from ni_mav.service.loop import FixedRateTicker, Tick
 from ni_mav.service.notify import SystemdNotifier
 from ni_mav.service.outputs import OutputEncoder
 from ni_mav.service.reference import MavlinkReference, make_reference
+from ni_mav.service.takeoff import TakeoffClimb
 from ni_mav.service.refusal import refusal_text
 from ni_mav.service.report import LoopCounters, ServiceReport
 from ni_mav.service.safety import RECONFIGURE_FAULTS, Fault, FaultMonitor, SafetyInputs, Stream, \
@@ -126,7 +127,9 @@ class NiMavService:
         self.controller = build_attitude_controller(config.controller, config.loop.rate_hz,
                                                     prefilter=config.reference.prefilter)
         self.reference = make_reference(config.reference)
-        self.thrust = make_thrust(config)
+        self.thrust = TakeoffClimb(make_thrust(config), 0.0, 1.0, config.loop.period)
+        self._reference_waits_for_climb = False
+        self._level_during_climb = np.zeros(3)
         self.autopilot = (config.link.autopilot_system_id, config.link.autopilot_component_id)
         # "auto" is resolved at configure (Configurator.output_mode); nothing is sent before.
         provisional = "actuator" if config.output.mode == "auto" else config.output.mode
@@ -320,6 +323,8 @@ class NiMavService:
         self.thrust = make_thrust(self.config, self.configurator.airframe)
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
+        self.thrust = TakeoffClimb(self.thrust, self.config.thrust.takeoff_height,
+                                   self.config.thrust.takeoff_climb_rate, self.config.loop.period)
         if self.configurator.rate_loop_p is not None:
             self.encoder.rate_p = np.asarray(self.configurator.rate_loop_p, dtype=float)
         self.vehicle.take_reboot()
@@ -447,7 +452,7 @@ class NiMavService:
                                            f"{self.vehicle.mode_source})")
             return self._standby(now, present)
         euler = self.vehicle.attitude.euler
-        reference = self.reference.value(now, euler)
+        reference = self._reference(now, euler)
         torque = self.controller.update(euler, reference)
         self._law_warm = True
         thrust = self.thrust.value(euler, self.vehicle.position_z)
@@ -498,11 +503,24 @@ class NiMavService:
         euler = self.vehicle.attitude.euler
         if not self._law_warm:       # else the standby law was already flying: keep its state
             self.controller.reset()
-        self.reference.engage(euler, now)
         self.thrust.engage(self.vehicle.position_z)
+        self._reference_waits_for_climb = self.thrust.climbing
+        self._level_during_climb = np.array([0.0, 0.0, euler[2]])
+        if not self._reference_waits_for_climb:
+            self.reference.engage(euler, now)
         self.timers.engaged_at = now
         self.counters.engagements += 1
         self.machine.go(State.ACTIVE, f"autopilot in {self._mode_name()}; NI law engaged")
+
+    def _reference(self, now: float, euler) -> np.ndarray:
+        """The attitude reference; level at the engagement heading while a take-off climbs
+        (:mod:`ni_mav.service.takeoff`), the configured one from the top of the climb."""
+        if self._reference_waits_for_climb:
+            if self.thrust.climbing:
+                return self._level_during_climb.copy()
+            self._reference_waits_for_climb = False
+            self.reference.engage(euler, now)
+        return self.reference.value(now, euler)
 
     def _maybe_request_engagement(self, now: float) -> None:
         since = self.timers.streaming_since
@@ -519,6 +537,8 @@ class NiMavService:
             self._send(eng.arm_command(self.link.mav, self.autopilot))
         elif request is eng.Request.OFFBOARD:
             log.info("requesting %s", self.profile.mode_name(self.profile.offboard_mode))
+            if inputs.armed_by_last_request:
+                self.thrust.expect()          # we armed a landed vehicle: take off on engaging
             self.vehicle.expect_mode(self.profile.offboard_mode, now)
             self._send(eng.set_mode_command(self.link.mav, self.autopilot, self.profile,
                                             self.profile.offboard_mode))

@@ -156,6 +156,8 @@ def test_missing_required_gain(tmp_path):
     ("output", "rate_loop_p", [0.15, 0.15], "3 finite positive numbers"),
     ("thrust", "fixed", 1.5, "a number in [0.0, 1.0]"),
     ("thrust", "altitude_kp", 0.0, "a number in (0.0"),
+    ("thrust", "takeoff_height_m", -1.0, "a number in [0.0, 100.0] m"),
+    ("thrust", "takeoff_climb_rate_mps", 0.0, "a number in (0.0, 3.0] m/s"),
     ("reference", "roll_deg", 100.0, "a number in [-80.0, 80.0] deg"),
     ("reference", "mode", "joystick", "one of 'fixed', 'script', 'mavlink'"),
     ("reference", "mavlink_timeout_ms", 1.0, "a number in [10.0, 10000.0] ms"),
@@ -169,6 +171,16 @@ def test_missing_required_gain(tmp_path):
 def test_wrong_types_and_out_of_range_values(tmp_path, table, key, value, allowed):
     path = write_config(tmp_path, with_keys(**{table: {key: value}}))
     assert_config_error(load_expecting_error(path), path, f"{table}.{key}", value, allowed)
+
+
+def test_a_take_off_needs_the_altitude_hold(tmp_path):
+    path = write_config(tmp_path, with_keys(thrust={"mode": "hover", "takeoff_height_m": 2.0}))
+    assert_config_error(load_expecting_error(path), path, "thrust.takeoff_height_m", 2.0,
+                        'unless mode = "altitude"')
+    path = write_config(tmp_path, with_keys(thrust={"mode": "altitude", "takeoff_height_m": 2.0,
+                                                    "takeoff_climb_rate_mps": 0.8}))
+    thrust = load_config(path).thrust
+    assert (thrust.takeoff_height, thrust.takeoff_climb_rate) == (2.0, 0.8)
 
 
 def test_a_wrong_gain_type_in_a_script_step(tmp_path):
