@@ -40,7 +40,7 @@ from ni_mav.control.angles import (
 from ni_mav.control.ardupilot_input_shaping import ARDUPILOT_INPUT_TC, InputShaper
 from ni_mav.control.ardupilot_math import (  # noqa: F401  (re-exported)
     axis_angle_to_quaternion, inv_sqrt_controller, quaternion_to_rotation_vector, sqrt_controller)
-from ni_mav.control.px4_cascade import as_vector3, require_gyro
+from ni_mav.control.px4_cascade import Biquad, as_vector3, require_gyro
 
 #: ATC_ANG_RLL_P, ATC_ANG_PIT_P, ATC_ANG_YAW_P [1/s].
 ARDUPILOT_ANGLE_P = (4.5, 4.5, 4.5)
@@ -57,6 +57,8 @@ ARDUPILOT_RATE_IMAX = (0.5, 0.5, 0.5)
 ARDUPILOT_FILTER_TARGET_HZ = (20.0, 20.0, 20.0)
 ARDUPILOT_FILTER_ERROR_HZ = (0.0, 0.0, 2.5)
 ARDUPILOT_FILTER_DERIVATIVE_HZ = (20.0, 20.0, 20.0)
+#: INS_GYRO_FILTER [Hz]: ArduCopter's 2nd-order low-pass on the gyro the rate loop reads.
+ARDUPILOT_GYRO_FILTER_HZ = 20.0
 #: Clamp of half the configured acceleration limit that the angle P uses [rad/s^2]
 #: (AC_AttitudeControl.h).
 ACCEL_RP_CONTROLLER_RANGE = (np.deg2rad(40.0), np.deg2rad(720.0))
@@ -315,6 +317,12 @@ class ArduPilotCascade:
         See :class:`ArduPilotAngleControl`.
     rate_p, rate_i, rate_d, integrator_max, filter_target_hz, filter_error_hz, filter_derivative_hz
         See :class:`ArduPilotRateControl`.
+    input_tc, shaper
+        See :class:`ni_mav.control.ardupilot_input_shaping.InputShaper` (``shaper``:
+        ``"first_order"`` for ArduCopter <= 4.5, ``"command_model"`` for 4.7+).
+    gyro_filter_hz : float
+        ``INS_GYRO_FILTER`` [Hz]: the 2nd-order Butterworth low-pass on the gyro both stages read
+        (``AP_InertialSensor``); 0 for none.
     """
 
     uses_gyro = True
@@ -326,9 +334,11 @@ class ArduPilotCascade:
                  filter_target_hz=ARDUPILOT_FILTER_TARGET_HZ,
                  filter_error_hz=ARDUPILOT_FILTER_ERROR_HZ,
                  filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ,
-                 input_tc: float = ARDUPILOT_INPUT_TC) -> None:
+                 input_tc: float = ARDUPILOT_INPUT_TC, shaper: str = "first_order",
+                 gyro_filter_hz: float = ARDUPILOT_GYRO_FILTER_HZ) -> None:
         self.effectiveness = as_control_effectiveness(torque_scale)
-        self.input_shaping = InputShaper(rate_hz, accel_max_cdss, input_tc)
+        self.gyro_filter = Biquad.lowpass(gyro_filter_hz, rate_hz)
+        self.input_shaping = InputShaper(rate_hz, accel_max_cdss, input_tc, shaper)
         self.torque_scale = as_vector3(np.diag(self.effectiveness), "torque_scale", positive=True)
         self.torque_limit = (None if torque_limit is None
                              else as_vector3(torque_limit, "torque_limit", positive=True))
@@ -355,6 +365,7 @@ class ArduPilotCascade:
         """Clear the rate integrators and filters; relax the shaped target to the body attitude."""
         self.rate_control.reset()
         self.input_shaping.reset()
+        self.gyro_filter.reset()
         self._rate_target = np.zeros(3)
         self._torque = np.zeros(3)
         self._updates = 0
@@ -375,9 +386,17 @@ class ArduPilotCascade:
         q_target, feed_forward = self.input_shaping.update(q, q_desired)
         return self.angle_control.update(q, q_target, gyro) + feed_forward
 
+    def shaped_rate_target_from_rates(self, q, rates, gyro) -> np.ndarray:
+        """``input_rate_bf_roll_pitch_yaw`` + ``attitude_controller_run_quat``: the body-rate
+        target [rad/s] for body-rate inputs ``rates`` [rad/s] (the shaped rate integrated into the
+        attitude target, which the angle stage tracks)."""
+        q_target, feed_forward = self.input_shaping.update_rates(q, rates)
+        return self.angle_control.update(q, q_target, gyro) + feed_forward
+
     def update_rates(self, rate_target, gyro) -> np.ndarray:
-        """The rate loop alone (body-rate targets [rad/s]) -> body torque [N m]."""
-        gyro = require_gyro(gyro)
+        """The rate loop alone (body-rate targets [rad/s]) -> body torque [N m]; ``gyro`` is the
+        raw gyro, low-passed here at ``INS_GYRO_FILTER`` once per call."""
+        gyro = self.gyro_filter.step(require_gyro(gyro))
         self._rate_target = np.asarray(rate_target, dtype=float).copy()
         self._torque = self.effectiveness @ self.rate_control.update(self._rate_target, gyro)
         self._updates += 1

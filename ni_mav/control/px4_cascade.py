@@ -196,7 +196,7 @@ class RateControl:
         self.gain_d = as_vector3(gain_d, "gain_d")
         self.integrator_limit = as_vector3(integrator_limit, "integrator_limit")
         self.output_limit = as_vector3(output_limit, "output_limit", positive=True)
-        self._accel_filter = _Biquad.lowpass(dgyro_cutoff_hz, self.rate_hz)
+        self._accel_filter = Biquad.lowpass(dgyro_cutoff_hz, self.rate_hz)
         self._external_positive = np.zeros(3, dtype=bool)
         self._external_negative = np.zeros(3, dtype=bool)
         self.reset()
@@ -374,7 +374,7 @@ def require_gyro(gyro) -> np.ndarray:
     return gyro
 
 
-class _Biquad:
+class Biquad:
     """Per-axis 2nd-order section (direct form II transposed); identity when ``b`` is ``None``."""
 
     def __init__(self, b, a) -> None:
@@ -382,7 +382,7 @@ class _Biquad:
         self.reset()
 
     @classmethod
-    def lowpass(cls, cutoff_hz: float | None, sample_hz: float) -> "_Biquad":
+    def lowpass(cls, cutoff_hz: float | None, sample_hz: float) -> "Biquad":
         """Butterworth low-pass (scipy ``butter``), like PX4's ``LowPassFilter2p``."""
         if cutoff_hz is None or cutoff_hz <= 0.0 or cutoff_hz >= 0.5 * sample_hz:
             return cls(None, None)

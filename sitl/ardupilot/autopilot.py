@@ -31,7 +31,10 @@ Angle controller (``ModeGuided::angle_control_run``): the attitude target goes t
 defaults, live ``ATC_*`` parameters); body rates are a feed-forward, and advance the desired
 attitude each step (``input_quaternion``); with the attitude ignored the rates move the
 controller's attitude target (``input_rate_bf_roll_pitch_yaw``, "stabilised acro"), so the angle
-loop holds the integrated attitude. Collective: the message's thrust through ArduPilot's angle
+loop holds the integrated attitude. The attitude target moves as the emulated version shapes it:
+4.5 with the first-order ``input_shaping_angle``, 4.8 with the jerk-limited
+``attitude_command_model`` (:mod:`ni_mav.control.ardupilot_input_shaping`), which makes a 10 deg
+step on ArduPilot SITL's quad rise in about 0.45 s instead of 0.25 s. Collective: the message's thrust through ArduPilot's angle
 boost (``GUID_OPTIONS`` bit 3), or the climb-rate loop. No set-point for ``GUID_TIMEOUT``: level
 (yaw of the current target), rates 0, climb rate 0, thrust semantic dropped for climb rate, as
 ArduCopter, which sends no STATUSTEXT then.
@@ -77,6 +80,9 @@ FIRMWARE_VERSION = (4, 5, 7)
 #: ``[autopilot] ardupilot_version`` -> (major, minor, patch, FIRMWARE_VERSION_TYPE).
 FIRMWARE_VERSIONS = {"4.5": (4, 5, 7, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
                      "4.8": (4, 8, 0, mavlink.FIRMWARE_VERSION_TYPE_DEV)}
+#: The attitude-target shaping of each emulated version (``AC_AttitudeControl.cpp``): 4.5's
+#: first-order ``input_shaping_angle``; 4.7+'s jerk-limited ``attitude_command_model``.
+SHAPER_BY_VERSION = {"4.5": "first_order", "4.8": "command_model"}
 ZERO3 = np.zeros(3)
 NAN3 = np.full(3, np.nan)
 
@@ -333,15 +339,14 @@ class ArduCopterAutopilot(LandDetector):
         climb = 0.0 if a.use_thrust else a.climb_rate
         if self._landed and (a.thrust if a.use_thrust else climb) <= 0.0:
             return self._idle(attitude)
-        if a.quaternion is None:
-            q_target = rotate_by_body_rates(self.attitude_target, a.rates, self.period)
-        else:
-            q_target = a.quaternion
-            a.quaternion = rotate_by_body_rates(a.quaternion, a.rates, self.period)
         if a.use_thrust:
             throttle = min(max(angle_boost(a.thrust, attitude[0], attitude[1]), 0.0), 1.0)
         else:
             throttle = self._vertical(climb, state, attitude)
+        if a.quaternion is None:                   # input_rate_bf_roll_pitch_yaw
+            return self._fly_rates(a.rates, throttle, gyro, attitude)
+        q_target = a.quaternion
+        a.quaternion = rotate_by_body_rates(a.quaternion, a.rates, self.period)
         return self._fly_to(q_target, a.rates, throttle, gyro, attitude)
 
     def _check_guided_timeout(self, now: float, state) -> None:
@@ -391,6 +396,16 @@ class ArduCopterAutopilot(LandDetector):
         """Angle P (+ body-rate feed-forward) -> rate PID -> mixer."""
         q_body = euler_to_quaternion(attitude)
         rates = self.cascade.shaped_rate_target(q_body, q_target, gyro) + feed_forward
+        return self._mix(q_target, rates, throttle, gyro)
+
+    def _fly_rates(self, body_rates, throttle: float, gyro, attitude) -> np.ndarray:
+        """Body-rate inputs: the shaped rate moves the attitude target (``input_rate_bf_*``),
+        the angle P tracks it, then the rate PID and the mixer."""
+        q_body = euler_to_quaternion(attitude)
+        rates = self.cascade.shaped_rate_target_from_rates(q_body, body_rates, gyro)
+        return self._mix(self.cascade.input_shaping.target, rates, throttle, gyro)
+
+    def _mix(self, q_target, rates, throttle: float, gyro) -> np.ndarray:
         torque = self.cascade.update_rates(rates, gyro)
         self.attitude_target = np.asarray(q_target, dtype=float)
         self.target = AttitudeTargetReport(quaternion_to_euler(q_target), rates, throttle)
@@ -504,7 +519,8 @@ class ArduCopterAutopilot(LandDetector):
         gains = {key: [0.0, 0.0, 0.0] for key, _ in ATTITUDE_GAINS.values()}
         for name, (key, axis) in ATTITUDE_GAINS.items():
             gains[key][axis] = self.params[name]
-        return ArduPilotCascade.from_airframe(self.airframe, self.rate_hz, **gains)
+        return ArduPilotCascade.from_airframe(self.airframe, self.rate_hz,
+                                              shaper=SHAPER_BY_VERSION[self.version], **gains)
 
     def _on_param_change(self, name: str, value: float) -> None:
         if name in ATTITUDE_GAINS:

@@ -153,9 +153,9 @@ def height_change_over(flight, truth, seconds: float) -> float:
 #: 1.8-2.3 m in 20 s the same way. What the hover throttle decides is whether the error is that
 #: (2-3 m in 20 s) or the file's (an 8 % heavier vehicle on m g / f_max falls tens of metres).
 OPEN_LOOP_BOUND_M = 4.0
-#: ArduCopter's rate loop (D on the noisy gyro) dithers the motors harder: a 0.3 m/s sink in
-#: thrust semantics, the same with the mass error as without it (measured 6.3 m and 5.6 m in 20 s).
-ARDUPILOT_OPEN_LOOP_BOUND_M = 10.0
+#: ArduCopter's rate loop reads its gyro through INS_GYRO_FILTER (20 Hz), so its D term dithers
+#: the motors less than PX4's (measured 1.07 m in 20 s; 6.3 m before the SITL had the filter).
+ARDUPILOT_OPEN_LOOP_BOUND_M = OPEN_LOOP_BOUND_M
 
 
 def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
