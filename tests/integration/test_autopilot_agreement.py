@@ -100,8 +100,10 @@ def test_px4_jmavsim_attitude_mode_pitch_step_agrees_with_the_real_one(tmp_path)
 
 
 @pytest.mark.parametrize("output_mode", ["attitude", "rates"])
-@pytest.mark.parametrize("axis", [0, 1], ids=["roll", "pitch"])
-def test_arducopter_steps_agree_with_the_real_one(tmp_path, axis, output_mode):
+def test_arducopter_roll_steps_agree_with_the_real_one(tmp_path, output_mode):
+    """Roll only: on the + quad (equal roll and pitch inertia and factors) pitch is the same
+    loop (measured 0.459 s / 0.828 s / 0 % and 0.280 s / 0.712 s / 0.11 %, docs/sitl.md)."""
+    axis = 0
     measured = step_response(tmp_path, axis, "sitl-ardupilot.toml", "ardupilot-quad.toml",
                              output_mode, autopilot="ardupilot",
                              controller=RATES_GAINS if output_mode == "rates" else None)

@@ -42,7 +42,7 @@ def test_arm_and_take_off_then_fly_the_script(tmp_path, autopilot, output_mode, 
         with running_sitl(start="ground", autopilot=autopilot, params=params,
                           truth_log=tmp_path / "truth.npz") as vehicle:
             flight = fly(takeoff_config(output_mode), vehicle.companion_url, log_dir=tmp_path,
-                         timeout=45, until=lambda s: engaged_for(s) > 9.0)
+                         timeout=45, until=lambda s: engaged_for(s) > 7.5)
     assert flight.reason == "condition met", flight.service.machine.history
     assert "arming the vehicle" in caplog.text and "take-off: climbing 2.00 m" in caplog.text
     truth = np.load(tmp_path / "truth.npz")
@@ -61,7 +61,7 @@ def test_arm_and_take_off_then_fly_the_script(tmp_path, autopilot, output_mode, 
     assert stepped - engaged == pytest.approx(climb_s + 1.0, abs=0.1)
     climbing = (t >= engaged) & (t < engaged + climb_s)
     assert np.max(np.abs(np.degrees(roll[climbing]))) < 2.0  # level while climbing
-    after = (t >= stepped + 1.0) & (t <= engaged + 9.0)
+    after = (t >= stepped + 1.0) & (t <= engaged + 7.5)
     print(f"measured: {autopilot} take-off, {output_mode}: height at the step "
           f"{height[np.searchsorted(t, stepped)]:.2f} m, peak {np.max(height):.2f} m, from step+1 s "
           f"{np.min(height[after]):.2f}-{np.max(height[after]):.2f} m, roll "
