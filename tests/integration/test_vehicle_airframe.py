@@ -207,3 +207,19 @@ def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
     print(f"measured: ArduCopter (GUID_OPTIONS 8), 8 % heavier vehicle, 20 s of +-10 deg steps, "
           f"thrust hover on MOT_THST_HOVER: height change {change:.2f} m")
     assert change < ARDUPILOT_OPEN_LOOP_BOUND_M
+
+
+def test_ardupilot_climb_rate_semantics_hover_holds_within_half_a_metre(tmp_path):
+    """ArduCopter's default (GUID_OPTIONS 0): ``hover`` sends 0.5, "hold altitude", and
+    ArduCopter's own altitude loop holds it whatever the mass."""
+    config = steps_config(output=replace(DEFAULT.output, mode="rates"),
+                          controller=replace(DEFAULT.controller, **RATES_GAINS))
+    with running_sitl(autopilot="ardupilot", config=heavier_vehicle_config(tmp_path),
+                      truth_log=tmp_path / "truth.npz") as vehicle:
+        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
+                     until=lambda s: engaged_for(s) > 20.5)
+    assert flight.reason == "condition met", flight.service.machine.history
+    change = height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
+    print(f"measured: ArduCopter (GUID_OPTIONS 0), 8 % heavier vehicle, 20 s of +-10 deg steps, "
+          f"thrust hover (0.5, hold): height change {change:.3f} m")
+    assert change < 0.5
