@@ -11,18 +11,23 @@ Approach", Sections 4.1 (inner loop) and 4.2 (outer loop).
   :mod:`ni_mav.analysis.certificate` proves it for a gain set; this module only computes.
 
 Only angles go in. There is no angular-velocity input of any kind: that is the point of the paper.
-The class is pure: no I/O, no clock, no logging. The caller owns time (``rate_hz`` is fixed).
+The class is pure: no I/O, no clock, no logging. The caller owns time: ``rate_hz`` fixes the
+default sample period, and a sample-clocked caller passes each sample's true spacing (``dt``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ni_mav.control.angles import attitude_error, euler_torque_to_body
+from ni_mav.control.angles import PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body
 
 DISCRETISATIONS = ("zoh", "tustin")
+#: Sample spacings whose filter coefficients are kept (ATTITUDE's time_boot_ms is whole ms, so a
+#: sample-clocked loop meets a handful of distinct spacings).
+COEFFICIENT_CACHE_SIZE = 64
 
 
 @dataclass(frozen=True)
@@ -138,7 +143,17 @@ class NIAttitudeController:
         self.torque_limit = None if torque_limit is None else _as_limit(torque_limit)
         self.discretisation = discretisation
         self.filter = discretise_filter(self.gamma, self.phi, self.period, discretisation)
+        # Diagonal Gamma with ZOH: three scalar lags, computed with floats (no 3-vector numpy
+        # operations: ~10x cheaper per call) and resampled exactly for any sample spacing.
+        self.scalar_path = discretisation == "zoh" and not np.any(self.gamma - np.diag(np.diag(self.gamma)))
+        self._poles = tuple(float(g) * float(p) for g, p in zip(np.diag(self.gamma), self.phi))
+        self._coefficients: dict = {}
+        self._matrix_filters: dict = {}
+        self._kp = tuple(float(k) for k in self.kp)
+        self._phi = tuple(float(p) for p in self.phi)
+        self._limit = None if self.torque_limit is None else tuple(float(x) for x in self.torque_limit)
         self._state = np.zeros(3)
+        self._previous = None
         self._last_error = np.zeros(3)
         self._last_torque = np.zeros(3)
         self._saturated = np.zeros(3, dtype=bool)
@@ -161,13 +176,14 @@ class NIAttitudeController:
             reference starts at the current attitude.
         """
         self._state = np.zeros(3) if filter_state is None else _as_angles(filter_state, "filter_state").copy()
+        self._previous = None
         self._last_error = np.zeros(3)
         self._last_torque = np.zeros(3)
         self._saturated = np.zeros(3, dtype=bool)
         self._updates = 0
 
-    def update(self, attitude, reference) -> np.ndarray:
-        """Advance one period and return the body torque to apply now.
+    def update(self, attitude, reference, dt: float | None = None) -> np.ndarray:
+        """Advance one sample and return the body torque to apply now.
 
         Parameters
         ----------
@@ -175,6 +191,12 @@ class NIAttitudeController:
             Measured (roll, pitch, yaw) [rad], ZYX Euler as MAVLink ``ATTITUDE``.
         reference : array_like, shape (3,)
             Reference (roll, pitch, yaw) [rad].
+        dt : float, optional
+            Time [s] since the previous sample (``ATTITUDE.time_boot_ms`` spacing), for a
+            sample-clocked caller. Default: the fixed period ``1 / rate_hz``. Each update advances
+            the filter by one period ahead of time (the previous error held, ZOH); a ``dt`` other
+            than the period redoes that step from the previous state over the true spacing, so
+            the filter stays exactly sampled when arrivals jitter.
 
         Returns
         -------
@@ -184,22 +206,89 @@ class NIAttitudeController:
         Raises
         ------
         ValueError
-            If either input is not 3 finite angles (the state is then left untouched).
+            If either input is not 3 finite angles, or ``dt`` is not positive (the state is then
+            left untouched).
         """
+        if dt is not None and not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        if self.scalar_path:
+            return self._update_scalar(attitude, reference, self.period if dt is None else dt)
         attitude = _as_angles(attitude, "attitude")
         error = attitude_error(attitude, _as_angles(reference, "reference"))
-        v = self.filter.c @ self._state + self.filter.d @ error
+        if dt is not None and dt != self.period and self._previous is not None:
+            flt = self._matrix_filter(dt)
+            state, previous_error = self._previous
+            self._state = flt.a @ state + flt.b @ previous_error
+        flt = self.filter
+        self._previous = (self._state.copy(), error)
+        v = flt.c @ self._state + flt.d @ error
         torque_euler = -self.kp * error + v
         torque = euler_torque_to_body(attitude, torque_euler)
         if self.torque_limit is not None:
             clipped = np.clip(torque, -self.torque_limit, self.torque_limit)
             self._saturated = clipped != torque
             torque = clipped
-        self._state = self.filter.a @ self._state + self.filter.b @ error
+        self._state = flt.a @ self._state + flt.b @ error
         self._last_error = error
         self._last_torque = torque
         self._updates += 1
         return torque.copy()
+
+    def _update_scalar(self, attitude, reference, dt: float) -> np.ndarray:
+        """:meth:`update` for diagonal Gamma and ZOH, in floats (same maths, to 1e-12)."""
+        roll, pitch, yaw = _three_finite(attitude, "attitude")
+        ref = _three_finite(reference, "reference")
+        e0, e1 = roll - ref[0], pitch - ref[1]
+        e2 = math.remainder(yaw - ref[2], 2.0 * math.pi)
+        if e2 == -math.pi:
+            e2 = math.pi
+        if dt != self.period and self._previous is not None:
+            a, b = self._scalar_coefficients(dt)
+            (x0, x1, x2), (p0, p1, p2) = self._previous
+            self._state = np.array([a[0] * x0 + b[0] * p0, a[1] * x1 + b[1] * p1,
+                                    a[2] * x2 + b[2] * p2])
+        v0, v1, v2 = self._state.tolist()
+        self._previous = ((v0, v1, v2), (e0, e1, e2))
+        kp = self._kp
+        t0, t1, t2 = v0 - kp[0] * e0, v1 - kp[1] * e1, v2 - kp[2] * e2
+        # tau_B = W^-T tau_eta in closed form (W of angles.euler_rate_matrix, pitch guarded).
+        pitch_w = min(max(pitch, -PITCH_SINGULARITY_GUARD), PITCH_SINGULARITY_GUARD)
+        sr, cr = math.sin(roll), math.cos(roll)
+        u = (t2 + math.sin(pitch_w) * t0) / math.cos(pitch_w)
+        torque = [t0, cr * t1 + sr * u, -sr * t1 + cr * u]
+        saturated = [False, False, False]
+        if self._limit is not None:
+            for i, limit in enumerate(self._limit):
+                if torque[i] > limit or torque[i] < -limit:
+                    torque[i] = limit if torque[i] > 0.0 else -limit
+                    saturated[i] = True
+        a, b = self._scalar_coefficients(self.period)
+        self._state = np.array([a[0] * v0 + b[0] * e0, a[1] * v1 + b[1] * e1, a[2] * v2 + b[2] * e2])
+        self._saturated = np.array(saturated)
+        self._last_error = np.array([e0, e1, e2])
+        self._last_torque = np.array(torque)
+        self._updates += 1
+        return np.array(torque)
+
+    def _scalar_coefficients(self, dt: float):
+        """ZOH of ``v' = -g p v + g e`` over ``dt``: ``a = exp(-g p dt)``, ``b = (1 - a) / p``."""
+        cached = self._coefficients.get(dt)
+        if cached is None:
+            a = tuple(math.exp(-pole * dt) for pole in self._poles)
+            cached = (a, tuple((1.0 - ai) / p for ai, p in zip(a, self._phi)))
+            if len(self._coefficients) < COEFFICIENT_CACHE_SIZE:
+                self._coefficients[dt] = cached
+        return cached
+
+    def _matrix_filter(self, dt: float) -> DiscreteFilter:
+        """The sampled filter for a spacing other than the period (cached per spacing)."""
+        cached = self._matrix_filters.get(dt)
+        if cached is None:
+            cached = discretise_filter(self.gamma, self.phi, dt, self.discretisation)
+            if len(self._matrix_filters) < COEFFICIENT_CACHE_SIZE:
+                self._matrix_filters[dt] = cached
+        return cached
+
 
     @property
     def filter_state(self) -> np.ndarray:
@@ -223,6 +312,17 @@ def _as_angles(values, name: str) -> np.ndarray:
     if values.shape != (3,) or not np.all(np.isfinite(values)):
         raise ValueError(f"{name} must be 3 finite values, got {values.tolist()}")
     return values
+
+
+def _three_finite(values, name: str) -> tuple[float, float, float]:
+    """Three finite floats from a 3-sequence, else ``ValueError`` (the float path's check)."""
+    try:
+        x, y, z = (float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 finite values, got {values!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{name} must be 3 finite values, got {[x, y, z]}")
+    return x, y, z
 
 
 def _as_limit(limit) -> np.ndarray:

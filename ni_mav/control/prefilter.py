@@ -15,9 +15,9 @@ reference, so a reference crossing +-180 deg is followed the short way.
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from ni_mav.control.angles import wrap_pi
+import numpy as np
 
 
 def cancelled_zero(kp, gamma, phi) -> np.ndarray:
@@ -39,6 +39,12 @@ def cancelled_zero(kp, gamma, phi) -> np.ndarray:
     return gamma * phi * (1.0 - 1.0 / (kp * phi))
 
 
+def _wrap(angle: float) -> float:
+    """``wrap_pi`` for one float: (-pi, pi]."""
+    wrapped = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
 class ReferencePrefilter:
     """First-order low-pass ``z/(s + z)`` per axis, sampled exactly (zero-order hold).
 
@@ -58,27 +64,40 @@ class ReferencePrefilter:
             raise ValueError(f"bandwidth must be 3 positive values [rad/s], got {bandwidth.tolist()}")
         self.bandwidth = bandwidth
         self.axes = np.asarray(axes, dtype=bool)
-        self.pole = np.where(self.axes, np.exp(-bandwidth / float(rate_hz)), 0.0)
+        self.period = 1.0 / float(rate_hz)
+        self.pole = self._pole(self.period)
+        self._poles = {self.period: self.pole}
         self._state: np.ndarray | None = None
+
+    def _pole(self, dt: float) -> np.ndarray:
+        return np.where(self.axes, np.exp(-self.bandwidth * dt), 0.0)
 
     def reset(self, reference=None) -> None:
         """Start from ``reference`` [rad] (the attitude at engagement), or from the next input."""
         self._state = None if reference is None else np.asarray(reference, dtype=float).copy()
 
-    def update(self, reference, start=None) -> np.ndarray:
-        """Advance one period and return the shaped reference [rad] (yaw wrapped to (-pi, pi]).
+    def update(self, reference, start=None, dt: float | None = None) -> np.ndarray:
+        """Advance one sample and return the shaped reference [rad] (yaw wrapped to (-pi, pi]).
 
         ``start`` [rad] is where a freshly reset filter begins (the current attitude, so that a
         reference that differs from the attitude at engagement is shaped too); by default it
-        begins at ``reference``.
+        begins at ``reference``. ``dt`` [s] is the sample spacing (default the fixed period); the
+        filter is sampled exactly for it.
         """
-        reference = np.asarray(reference, dtype=float)
+        # Floats, not 3-vector numpy operations: this runs on every sample (a few microseconds).
+        r0, r1, r2 = (float(x) for x in reference)
         if self._state is None:
-            self._state = (reference if start is None else np.asarray(start, dtype=float)).copy()
-        step = reference - self._state
-        step[2] = wrap_pi(step[2])
-        self._state = self._state + (1.0 - self.pole) * step
-        self._state[2] = wrap_pi(self._state[2])
+            self._state = np.array([r0, r1, r2] if start is None else [float(x) for x in start])
+        pole = self.pole if dt is None else self._poles.get(dt)
+        if pole is None:
+            pole = self._pole(dt)
+            if len(self._poles) < 64:
+                self._poles[dt] = pole
+        s0, s1, s2 = self._state.tolist()
+        p0, p1, p2 = pole.tolist()
+        step2 = _wrap(r2 - s2)
+        self._state = np.array([s0 + (1.0 - p0) * (r0 - s0), s1 + (1.0 - p1) * (r1 - s1),
+                                _wrap(s2 + (1.0 - p2) * step2)])
         return self._state.copy()
 
 
@@ -99,10 +118,10 @@ class PrefilteredController:
         self.controller.reset(*args, **kwargs)
         self.prefilter.reset()
 
-    def update(self, attitude, reference) -> np.ndarray:
-        """Shape the reference, then run the controller [N m]."""
-        self._shaped = self.prefilter.update(reference, start=attitude)
-        return self.controller.update(attitude, self._shaped)
+    def update(self, attitude, reference, dt: float | None = None) -> np.ndarray:
+        """Shape the reference, then run the controller [N m] (``dt``: the sample spacing [s])."""
+        self._shaped = self.prefilter.update(reference, start=attitude, dt=dt)
+        return self.controller.update(attitude, self._shaped, dt=dt)
 
     def status(self) -> dict:
         """The controller's status plus the shaped reference [rad]."""

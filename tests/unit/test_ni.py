@@ -7,9 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 from ni_mav.control import ni
-from ni_mav.control.ni import NIAttitudeController, discretise_filter
+from ni_mav.control.ni import NIAttitudeController, as_gamma_matrix, discretise_filter
 
 KP = np.array([31.0, 31.0, 14.6])
 GAMMA = np.array([3392.0, 3392.0, 1150.0])
@@ -252,6 +253,75 @@ def test_bad_samples_raise_value_error_and_leave_the_state_alone(attitude, refer
     assert law.status()["updates"] == before["updates"]
 
 
+# ------------------------------------------------------- float path and sample-clocked updates
+def random_samples(rng, count: int):
+    """Attitudes and references spanning the wraps, the pitch guard and the torque clip."""
+    attitude = np.column_stack([rng.uniform(-1.2, 1.2, count), rng.uniform(-1.55, 1.55, count),
+                                rng.uniform(-np.pi, np.pi, count)])
+    reference = np.column_stack([rng.uniform(-0.5, 0.5, count), rng.uniform(-0.5, 0.5, count),
+                                 rng.uniform(-np.pi, np.pi, count)])
+    spacing = rng.choice([0.002, 0.0025, 0.003, 0.004, 0.005, 0.008], count)
+    return attitude, reference, spacing
+
+
+@pytest.mark.parametrize("limit", [None, LIMIT])
+def test_the_float_path_agrees_with_the_matrix_path_to_1e_12(limit):
+    rng = np.random.default_rng(7)
+    fast, matrix = controller(torque_limit=limit), controller(torque_limit=limit)
+    assert fast.scalar_path
+    matrix.scalar_path = False
+    for attitude, reference, dt in zip(*random_samples(rng, 2000)):
+        np.testing.assert_allclose(fast.update(attitude, reference, dt=dt),
+                                   matrix.update(attitude, reference, dt=dt), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.filter_state, matrix.filter_state, rtol=0, atol=1e-12)
+        assert np.array_equal(fast.status()["saturated"], matrix.status()["saturated"])
+
+
+def test_a_full_gamma_takes_the_matrix_path_and_resamples_it_per_spacing():
+    gamma = [[3392.0, 200.0, 0.0], [200.0, 3392.0, 50.0], [0.0, 50.0, 1150.0]]
+    law = controller(gamma=gamma)
+    assert not law.scalar_path
+    error = np.radians([3.0, -2.0, 1.0])
+    law.update(np.zeros(3), -error)
+    v = law.update(np.zeros(3), -error, dt=0.005) + KP * error      # level attitude: W = I
+    np.testing.assert_allclose(v, discretise_filter(gamma, PHI, 0.005).b @ error, rtol=1e-12)
+
+
+@pytest.mark.parametrize("gamma", [GAMMA, [[3392.0, 200.0, 0.0], [200.0, 3392.0, 50.0],
+                                           [0.0, 50.0, 1150.0]]], ids=["diagonal", "full"])
+def test_uneven_spacings_are_sampled_exactly(gamma):
+    """A constant error over 2.5/5 ms gaps (ArduPilot's loop grid): the v each sample uses is
+    the continuous response at that sample's instant (the law is told each spacing)."""
+    law = controller(gamma=gamma)
+    e0 = np.radians([2.0, -1.0, 0.5])
+    spacings = np.tile([0.0025, 0.005], 40)
+    instants = np.concatenate([[0.0], np.cumsum(spacings[1:])])
+    a_c = -np.asarray(as_gamma_matrix(gamma)) @ np.diag(PHI)
+    for k, (dt, t) in enumerate(zip(spacings, instants)):
+        torque = law.update(np.zeros(3), -e0, dt=None if k == 0 else dt)
+        v = torque + KP * e0                              # level attitude: W = I
+        exact = (expm(a_c * t) - np.eye(3)) @ np.linalg.solve(a_c, as_gamma_matrix(gamma) @ e0)
+        np.testing.assert_allclose(v, exact, rtol=1e-10, atol=1e-13)
+
+
+def test_the_nominal_spacing_is_the_fixed_rate_law():
+    fixed, told = controller(), controller()
+    rng = np.random.default_rng(3)
+    for attitude, reference, _ in zip(*random_samples(rng, 200)):
+        np.testing.assert_array_equal(fixed.update(attitude, reference),
+                                      told.update(attitude, reference, dt=1.0 / RATE))
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.004, math.nan, math.inf])
+def test_a_bad_spacing_raises_and_leaves_the_state_alone(dt):
+    law = controller()
+    law.update(np.radians([5.0, 0.0, 0.0]), np.zeros(3))
+    before = law.filter_state
+    with pytest.raises(ValueError, match="dt"):
+        law.update(np.radians([5.0, 0.0, 0.0]), np.zeros(3), dt=dt)
+    np.testing.assert_array_equal(law.filter_state, before)
+
+
 # ------------------------------------------------------------------------- velocity-free API
 RATE_WORDS = ("omega", "gyro", "angular", "body_rate", "rollspeed", "pitchspeed", "yawspeed",
               "velocity", "eta_dot", "rates")
@@ -259,7 +329,7 @@ RATE_WORDS = ("omega", "gyro", "angular", "body_rate", "rollspeed", "pitchspeed"
 
 def test_the_api_takes_no_angular_velocity():
     update = inspect.signature(NIAttitudeController.update)
-    assert list(update.parameters) == ["self", "attitude", "reference"]
+    assert list(update.parameters) == ["self", "attitude", "reference", "dt"]   # dt: a time [s]
     for function in (NIAttitudeController.__init__, NIAttitudeController.reset,
                      NIAttitudeController.from_config, discretise_filter):
         for name in inspect.signature(function).parameters:
