@@ -24,6 +24,7 @@ log = logging.getLogger(__name__)
 
 OUTPUT_MODES = ("auto", "actuator", "rates", "attitude")
 THRUST_MODES = ("hover", "fixed", "altitude")
+LOOP_CLOCKS = ("sample", "timer")
 REFERENCE_MODES = ("fixed", "script", "mavlink")
 HANDOFFS = ("hold", "level", "stop")
 ENGAGE_MODES = ("auto", "pilot")
@@ -79,9 +80,17 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """Fixed-rate control loop."""
+    """Control loop: the rate ATTITUDE is asked for, and what clocks the law."""
 
     rate_hz: float = 250.0
+    #: "sample": the law runs as each ATTITUDE arrives, a deadline tick watches for missing ones;
+    #: "timer": a free-running fixed-rate timer (the latest sample waits for the next tick).
+    clock: str = "sample"
+    #: ``ni-mav run`` only: "auto" asks for SCHED_FIFO and locked memory and says what it got,
+    #: "on" refuses to run without them, "off" leaves the scheduling alone
+    #: (:mod:`ni_mav.service.realtime`).
+    realtime: str = "auto"
+    realtime_priority: int = 50
 
     @property
     def period(self) -> float:
@@ -338,8 +347,11 @@ def _parse_gamma(table: Table) -> tuple[tuple[float, ...], ...]:
 
 def _parse_loop(table: Table) -> LoopConfig:
     rate = table.number("rate_hz", 250.0, 50.0, 1000.0, unit="Hz")
+    clock = table.choice("clock", LOOP_CLOCKS, "sample")
+    realtime = table.choice("realtime", ("auto", "on", "off"), "auto")
+    priority = table.integer("realtime_priority", 50, 1, 99)
     table.finish()
-    return LoopConfig(rate_hz=rate)
+    return LoopConfig(rate_hz=rate, clock=clock, realtime=realtime, realtime_priority=priority)
 
 
 def _parse_link(table: Table, path: Path) -> LinkConfig:

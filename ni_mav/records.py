@@ -98,29 +98,40 @@ def _num(value: float) -> str:
 
 
 class LoopCsvWriter:
-    """The loop CSV (header :data:`CSV_COLUMNS`, one :class:`LoopRow` per period)."""
+    """The loop CSV (header :data:`CSV_COLUMNS`, one :class:`LoopRow` per period).
+
+    Rows are kept as they come and formatted in a batch at each :meth:`flush` (the service
+    flushes every :data:`FLUSH_INTERVAL_S`, after the tick's command has left), so a sample costs
+    an append, not a text conversion. What a SIGKILL can lose is the same as with a buffered file:
+    the rows since the last flush; :meth:`close` (SIGTERM, the end of a run) writes them all.
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._file = self.path.open("w", newline="")
         self._writer = csv.writer(self._file)
         self._writer.writerow(CSV_COLUMNS)
+        self._pending: list[LoopRow] = []
         self.rows = 0
 
     def write(self, row: LoopRow) -> None:
-        """Append one row."""
+        """Append one row (formatted at the next flush)."""
         if self._file.closed:
             return
-        self._writer.writerow(row.values())
+        self._pending.append(row)
         self.rows += 1
 
     def flush(self) -> None:
-        """Hand what was written to the operating system."""
-        if not self._file.closed:
-            self._file.flush()
+        """Format the pending rows and hand them to the operating system."""
+        if self._file.closed:
+            return
+        pending, self._pending = self._pending, []
+        self._writer.writerows(row.values() for row in pending)
+        self._file.flush()
 
     def close(self) -> None:
-        """Flush and close."""
+        """Write what is pending and close."""
+        self.flush()
         self._file.close()
 
 

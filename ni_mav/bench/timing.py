@@ -234,7 +234,8 @@ def timing_table(results: list[dict]) -> str:
     return records_table(results, columns)
 
 
-def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine: dict) -> int:
+def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine: dict,
+         profile: dict | None = None) -> int:
     """``ni-mav bench timing``: measure every rate, print the table, write JSON."""
     import shutil
 
@@ -265,7 +266,7 @@ def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine:
     if json_path:
         path = write_json(json_path, {"machine": machine, "config": config_path,
                                       "seconds": seconds, "results": results,
-                                      "records_flush": flush})
+                                      "records_flush": flush, "profile": profile})
         print(f"json: {path}", file=sys.stderr)
     return 0 if all(r["reached_active"] and r.get("ticks", 0) > 1 for r in results) else 1
 

@@ -40,8 +40,14 @@ loop rate, let the service fly for --seconds in OFFBOARD, and read its per-loop 
 (p50/p99), the service's CPU time as a share of one core (/proc/<pid>/stat while ACTIVE) and the
 ATTITUDE rate it received.
 
-example:
+--profile first times each stage of one sample in this process, with the service's own objects
+on a real ATTITUDE datagram (decode, vehicle, safety, reference, law, thrust, encode, send,
+record; median and p99 in microseconds), so the cost of the path can be read stage by stage.
+
+examples:
   ni-mav bench timing --rates 250,500,1000 --seconds 10 --json timing.json
+  ni-mav bench timing --profile --rates 250 --seconds 5
+  ni-mav bench timing --profile --rates 0        # the profile alone
 """
 
 SIM_HELP = """\
@@ -105,6 +111,10 @@ def _add_timing(kinds) -> None:
     p.add_argument("--config", metavar="FILE", help="service config to copy (default: installed)")
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.add_argument("--keep-logs", metavar="DIR", help="keep the service logs (CSV, tlog) here")
+    p.add_argument("--profile", action="store_true",
+                   help="time each stage of one sample's path first (microseconds per stage)")
+    p.add_argument("--profile-samples", type=int, default=5000, metavar="N",
+                   help="samples the profile times (default 5000)")
     p.set_defaults(bench_handler=_run_timing)
 
 
@@ -230,13 +240,30 @@ def _run_timing(args) -> int:
         print(f"ni-mav bench timing: --rates must be numbers, got {','.join(args.rates)}",
               file=sys.stderr)
         return 2
-    if not rates or any(not (50.0 <= r <= 1000.0) for r in rates) or args.seconds <= 0:
-        print("ni-mav bench timing: rates must be in 50..1000 Hz and --seconds positive",
-              file=sys.stderr)
+    rates = [r for r in rates if r != 0.0] if args.profile else rates
+    if (not rates and not args.profile) or any(not (50.0 <= r <= 1000.0) for r in rates) \
+            or args.seconds <= 0 or args.profile_samples < 10:
+        print("ni-mav bench timing: rates must be in 50..1000 Hz (0 = none, with --profile), "
+              "--seconds positive, --profile-samples at least 10", file=sys.stderr)
         return 2
     config_path, _ = _default_paths(args.config, None)
+    profile = None
+    if args.profile:
+        from ni_mav.bench.path_profile import profile_path, profile_table
+        from ni_mav.config import load_config
+
+        profile = profile_path(load_config(config_path), args.profile_samples)
+        print(f"# one sample's path, {profile['repeats']} samples, this process "
+              f"(law float path: {profile['law_scalar_path']})\n")
+        print(profile_table(profile) + "\n")
+    if not rates:
+        if args.json:
+            from ni_mav.bench.table import write_json
+            print(f"json: {write_json(args.json, {'machine': machine_info(), 'profile': profile})}",
+                  file=sys.stderr)
+        return 0
     return timing.main(config_path, rates, args.seconds, args.json, args.keep_logs,
-                       machine_info())
+                       machine_info(), profile=profile)
 
 
 # ---------------------------------------------------------------------------------------- sim

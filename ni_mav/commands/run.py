@@ -94,9 +94,17 @@ async def serve(service) -> object:
 def run(args) -> int:
     from ni_mav.service.service import NiMavService
 
+    from ni_mav.service.realtime import RealtimeError, apply_realtime
+
     config = load_config(args.config)
     if args.duration is not None and args.duration <= 0:
         print("ni-mav run: --duration must be positive", file=sys.stderr)
+        return 2
+    try:
+        for line in apply_realtime(config.loop.realtime, config.loop.realtime_priority).said:
+            print(f"ni-mav run: {line}", flush=True)
+    except RealtimeError as exc:
+        print(f"ni-mav run: {exc}", file=sys.stderr)
         return 2
     try:
         service = NiMavService(config, connect=args.connect, log_dir=args.log_dir,

@@ -7,6 +7,12 @@ its normal rate instead of firing a burst of catch-up ticks.
 
 asyncio timers wake up to about 1 ms late on Linux (the epoll timeout is rounded up to whole
 milliseconds); that jitter is reported as ``lateness``, not as an overrun.
+
+:class:`SampleClockedTicker` is the other clock (``[loop] clock = "sample"``): a tick as soon as
+a new ATTITUDE sample is in (the law computes on the sample, so the command leaves a fraction of
+a millisecond after it arrived instead of waiting up to a period for a free-running timer), and
+a *deadline* tick when none has come for ``(1 + grace)`` periods, so the safety checks and the
+stale-attitude failsafe keep their fixed-rate watch.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ class Tick:
         ``woke`` minus the previous tick's ``woke`` [s] (``T`` for the first tick).
     skipped : int
         Deadlines skipped just before this tick (0 unless it follows an overrun).
+    on_sample : bool
+        Woken by a new attitude sample (:class:`SampleClockedTicker`), not by a deadline.
     """
 
     index: int
@@ -44,6 +52,7 @@ class Tick:
     woke: float
     period: float
     skipped: int
+    on_sample: bool = False
 
     @property
     def lateness(self) -> float:
@@ -82,6 +91,9 @@ class FixedRateTicker:
         self.overruns = 0
         self.skipped = 0
 
+    def notify(self) -> None:
+        """A new sample is in: nothing to do, the timer does not follow the samples."""
+
     def deadline(self, index: int) -> float:
         """``t_0 + index T`` [s]."""
         return self.start + index * self.period
@@ -108,3 +120,83 @@ class FixedRateTicker:
         self._next_index = index + 1
         self._last_woke = now
         return tick
+
+
+class SampleClockedTicker:
+    """Tick on each new attitude sample; tick on a deadline when samples stop.
+
+    Parameters
+    ----------
+    rate_hz : float
+        The rate the samples were asked for, 50..1000 Hz: ``T = 1 / rate_hz``.
+    clock : callable
+        Monotonic clock [s]; injectable for tests.
+    grace : float
+        A deadline tick comes ``(1 + grace) T`` after the previous tick when no sample arrived.
+
+    Notes
+    -----
+    The receiver calls :meth:`notify` for every accepted sample. A sample that arrives while the
+    loop is busy is not lost: the next :meth:`next_tick` returns at once.
+    """
+
+    def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic,
+                 grace: float = 0.5) -> None:
+        if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+            raise ValueError(f"loop rate {rate_hz} Hz outside [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz")
+        self.period = 1.0 / rate_hz
+        self.grace = float(grace)
+        self._clock = clock
+        self._last_woke = clock()
+        self._index = 0
+        self._pending = False
+        self._waiter: asyncio.Future | None = None
+        self.overruns = 0
+        self.skipped = 0
+        self.deadline_ticks = 0
+
+    def notify(self) -> None:
+        """A new sample is in: wake the loop (or let its next wait return at once)."""
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(True)
+        else:
+            self._pending = True
+
+    async def next_tick(self) -> Tick:
+        """Wait for a sample or the deadline, whichever comes first, and describe the tick."""
+        deadline = self._last_woke + (1.0 + self.grace) * self.period
+        on_sample = self._pending
+        if not on_sample:
+            now = self._clock()
+            on_sample = await self._wait(deadline - now) if now < deadline else False
+        self._pending = False
+        now = self._clock()
+        if not on_sample:
+            self.deadline_ticks += 1
+        self._index += 1
+        tick = Tick(index=self._index, deadline=now if on_sample else deadline, woke=now,
+                    period=now - self._last_woke, skipped=0, on_sample=on_sample)
+        self._last_woke = now
+        return tick
+
+    async def _wait(self, timeout: float) -> bool:
+        loop = asyncio.get_running_loop()
+        self._waiter = waiter = loop.create_future()
+        handle = loop.call_later(timeout, _expire, waiter)
+        try:
+            return await waiter
+        finally:
+            handle.cancel()
+            self._waiter = None
+
+
+def _expire(waiter: asyncio.Future) -> None:
+    if not waiter.done():
+        waiter.set_result(False)
+
+
+def make_ticker(loop_config, clock: Callable[[], float] = time.monotonic):
+    """The ticker of a :class:`ni_mav.config.LoopConfig` (``clock``: "sample" or "timer")."""
+    if getattr(loop_config, "clock", "timer") == "sample":
+        return SampleClockedTicker(loop_config.rate_hz, clock=clock)
+    return FixedRateTicker(loop_config.rate_hz, clock=clock)

@@ -53,10 +53,8 @@ def actuator_controls(torque, thrust: float, effectiveness) -> np.ndarray:
 
 def controls_from_normalised(normalised, thrust: float) -> np.ndarray:
     """``controls[0..7]`` from normalised torque (clipped to [-1, 1]) and thrust [0..1]."""
-    controls = np.zeros(8)
-    controls[:3] = np.clip(normalised, -1.0, 1.0)
-    controls[3] = np.clip(thrust, 0.0, 1.0)
-    return controls
+    x, y, z = (min(max(float(u), -1.0), 1.0) for u in normalised)   # floats: per-sample path
+    return np.array([x, y, z, min(max(float(thrust), 0.0), 1.0), 0.0, 0.0, 0.0, 0.0])
 
 
 def body_rates(torque, effectiveness, rate_p, max_rate) -> np.ndarray:
@@ -75,8 +73,13 @@ def rates_from_normalised(normalised, rate_p, max_rate) -> np.ndarray:
 
 
 def all_finite(*values) -> bool:
-    """True when every number in every value is finite."""
-    return all(bool(np.all(np.isfinite(np.asarray(v, dtype=float)))) for v in values)
+    """True when every number in every value is finite (a loop over floats: this runs on every
+    sample, and numpy's reductions cost more than the few numbers here)."""
+    for value in values:
+        numbers = np.asarray(value, dtype=float).ravel().tolist()
+        if not all(math.isfinite(x) for x in numbers):
+            return False
+    return True
 
 
 class OutputEncoder:

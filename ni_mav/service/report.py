@@ -26,6 +26,9 @@ class LoopCounters:
         Times the watchdog saw the loop stop ticking.
     refusals : int
         Mode requests the autopilot refused, by its ACK or by staying in another mode.
+    missing_samples, held : int
+        Sample clock: deadline ticks without a new ATTITUDE, and those on which the last command
+        was sent again (the first of a run of them).
     """
 
     ticks: int = 0
@@ -38,6 +41,8 @@ class LoopCounters:
     loop_stalls: int = 0
     reboots: int = 0
     refusals: int = 0
+    missing_samples: int = 0
+    held: int = 0
 
 
 @dataclass

@@ -17,7 +17,7 @@ import gc
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -32,7 +32,7 @@ from ni_mav.service.ardupilot.target import message_problems
 from ni_mav.service.ardupilot.thrust import ardupilot_thrust, safe_thrust_field
 from ni_mav.service.configure import Configurator
 from ni_mav.service.ardupilot.handoff import ardupilot_handoff
-from ni_mav.service.loop import FixedRateTicker, Tick
+from ni_mav.service.loop import Tick, make_ticker
 from ni_mav.service.notify import SystemdNotifier
 from ni_mav.service.outputs import OutputEncoder
 from ni_mav.service.reference import MavlinkReference, make_reference
@@ -54,6 +54,9 @@ STATUS_INTERVAL_S = 5.0
 #: MAV_CMD_REQUEST_MESSAGE this often [Hz], so that a mode change (PX4 re-entering OFFBOARD by
 #: itself, a refusal, the hand-back) is seen within 0.2 s instead of 1 s.
 MODE_POLL_HZ = 5.0
+#: Longest ATTITUDE spacing the law is resampled for [s]; beyond it the period is assumed (the
+#: stale-attitude failsafe has fired long before).
+MAX_SAMPLE_SPACING_S = 0.1
 #: LOCAL_POSITION_NED at most this old counts as a position estimate for the hand-back [s].
 POSITION_ESTIMATE_S = 1.0
 #: The control loop counts as stalled when it has not ticked for this many periods (or 0.25 s).
@@ -130,6 +133,13 @@ class NiMavService:
         self.thrust = TakeoffClimb(make_thrust(config), 0.0, 1.0, config.loop.period)
         self._reference_waits_for_climb = False
         self._level_during_climb = np.zeros(3)
+        self.ticker = make_ticker(config.loop, self.clock)
+        self._sample_clock = config.loop.clock == "sample"
+        self._tick_on_sample = False
+        self._missing_samples = 0
+        self._hold_this_tick = False
+        self._last_command = None
+        self._law_boot_ms: int | None = None
         self.autopilot = (config.link.autopilot_system_id, config.link.autopilot_component_id)
         # "auto" is resolved at configure (Configurator.output_mode); nothing is sent before.
         provisional = "actuator" if config.output.mode == "auto" else config.output.mode
@@ -242,7 +252,10 @@ class NiMavService:
         while True:
             received = await self.link.receive()
             if received.source is Source.AUTOPILOT:
+                samples = self.vehicle.attitude_count
                 self.vehicle.on_message(received.message, received.arrival)
+                if self.vehicle.attitude_count != samples:
+                    self.ticker.notify()
             elif isinstance(self.reference, MavlinkReference):
                 self.reference.on_message(received.message, received.arrival)
 
@@ -297,7 +310,7 @@ class NiMavService:
             await self._configure()
 
     async def _control_loop(self) -> None:
-        ticker = FixedRateTicker(self.config.loop.rate_hz, clock=self.clock)
+        ticker = self.ticker
         while True:
             tick = await ticker.next_tick()
             self.counters.overruns, self.counters.skipped = ticker.overruns, ticker.skipped
@@ -356,6 +369,7 @@ class NiMavService:
         now = tick.woke
         self.timers.last_tick = now
         self.counters.ticks += 1
+        self._note_sample(tick)
         output = self._step(now) if self.state in FLYING_STATES else _Output()
         self._note_stream(now, output)
         self._record(tick, output)
@@ -420,8 +434,7 @@ class NiMavService:
         reference = (0.0, 0.0, euler[2])
         if not self._law_warm:
             self.controller.reset()
-        torque = self.controller.update(euler, reference)
-        self._law_warm = True
+        torque = self._run_law(sample, reference)
         message = self.encoder.command(torque, self.encoder.hover, reference, yaw=euler[2])
         return _Output(reference=reference, torque=tuple(torque),
                        filter_state=tuple(self.controller.filter_state), thrust=self.encoder.hover,
@@ -451,15 +464,20 @@ class NiMavService:
                                            f"(now {self._mode_name()}, from "
                                            f"{self.vehicle.mode_source})")
             return self._standby(now, present)
-        euler = self.vehicle.attitude.euler
+        if self._hold_this_tick and self._last_command is not None:
+            return self._hold_last_command()
+        sample = self.vehicle.attitude
+        euler = sample.euler
         reference = self._reference(now, euler)
-        torque = self.controller.update(euler, reference)
-        self._law_warm = True
+        torque = self._run_law(sample, reference)
+        self.thrust.advance(now)
         thrust = self.thrust.value(euler, self.vehicle.position_z)
         message = self.encoder.command(torque, thrust, reference, yaw=euler[2])
-        return _Output(reference=tuple(reference), torque=tuple(torque),
-                       filter_state=tuple(self.controller.filter_state), thrust=thrust,
-                       sent_at=self._send(message))
+        output = _Output(reference=tuple(reference), torque=tuple(torque),
+                         filter_state=tuple(self.controller.filter_state), thrust=thrust,
+                         sent_at=self._send(message))
+        self._last_command = (message, output)
+        return output
 
     def _failsafe(self, now: float, present: frozenset) -> _Output:
         self._law_warm = False
@@ -521,6 +539,42 @@ class NiMavService:
             self._reference_waits_for_climb = False
             self.reference.engage(euler, now)
         return self.reference.value(now, euler)
+
+    # =============================================================== the sample clock
+    def _note_sample(self, tick: Tick) -> None:
+        """Sample clock: a tick without a new ATTITUDE holds the last command once (one period);
+        the next ones run the law on the latest sample, as the timer clock does, until the
+        stale-attitude failsafe (``[safety] attitude_timeout_ms``) takes over."""
+        self._tick_on_sample = tick.on_sample
+        if tick.on_sample or not self._sample_clock:
+            self._missing_samples = 0
+            self._hold_this_tick = False
+            return
+        self._missing_samples += 1
+        self.counters.missing_samples += 1
+        self._hold_this_tick = self._missing_samples == 1
+        if not self._hold_this_tick:
+            self._last_command = None
+
+    def _run_law(self, sample, reference) -> np.ndarray:
+        """The NI law on ``sample``; on the sample clock it is told the true spacing since the
+        sample it last ran on (``time_boot_ms``), so its filter stays exactly sampled."""
+        dt = None
+        if self._sample_clock and self._law_warm and self._law_boot_ms is not None:
+            spacing = (sample.boot_ms - self._law_boot_ms) / 1000.0
+            if 0.0 < spacing <= MAX_SAMPLE_SPACING_S:
+                dt = spacing
+        torque = self.controller.update(sample.euler, reference, dt=dt)
+        self._law_warm = True
+        self._law_boot_ms = sample.boot_ms if self._tick_on_sample else None
+        return torque
+
+    def _hold_last_command(self) -> _Output:
+        """Send the last command again (a missing sample, first deadline tick)."""
+        message, output = self._last_command
+        self._last_command = None
+        self.counters.held += 1
+        return replace(output, sent_at=self._send(message))
 
     def _maybe_request_engagement(self, now: float) -> None:
         since = self.timers.streaming_since

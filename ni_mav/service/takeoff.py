@@ -46,17 +46,20 @@ class TakeoffClimb:
     climb_rate : float
         Ramp rate of the height reference [m/s], > 0.
     period : float
-        Loop period [s]: :meth:`value` is called once per loop tick.
+        Loop period [s] (kept for the callers' symmetry; the ramp runs on the times given to
+        :meth:`advance`, so it is exact whatever the tick spacing).
     """
 
     def __init__(self, source, height: float, climb_rate: float, period: float) -> None:
         self.source = source
         self.height = float(height)
         self.climb_rate = float(climb_rate)
-        self.step = self.climb_rate * float(period)
+        self.period = float(period)
         self.pending = False
         self.climbing = False
+        self.start: float | None = None
         self.goal: float | None = None
+        self._started_at: float | None = None
 
     def expect(self) -> None:
         """The service's ARM was accepted: the next engagement is a take-off."""
@@ -74,17 +77,25 @@ class TakeoffClimb:
             log.warning("take-off skipped: no height estimate (LOCAL_POSITION_NED) at engagement; "
                         "holding whatever height the vehicle has")
             return
-        self.goal = hold.target + self.height
+        self.start, self.goal = hold.target, hold.target + self.height
+        self._started_at = None
         self.climbing = True
         log.info("take-off: climbing %.2f m from %.2f m at %.2f m/s; the reference starts at the top",
                  self.height, hold.target, self.climb_rate)
 
+    def advance(self, now: float) -> None:
+        """Move the height reference to where the ramp is at ``now`` [s, monotonic]; the clock
+        starts at the first call after engaging."""
+        if not self.climbing:
+            return
+        if self._started_at is None:
+            self._started_at = now
+        hold = height_hold(self.source)
+        hold.target = min(self.start + self.climb_rate * (now - self._started_at), self.goal)
+        if hold.target >= self.goal:
+            self.climbing = False
+            log.info("take-off: height reference at %.2f m; engaging the reference", self.goal)
+
     def value(self, attitude, position_z: float | None) -> float:
-        """The source's thrust with the height reference advanced one tick of the ramp."""
-        if self.climbing:
-            hold = height_hold(self.source)
-            hold.target = min(hold.target + self.step, self.goal)
-            if hold.target >= self.goal:
-                self.climbing = False
-                log.info("take-off: height reference at %.2f m; engaging the reference", self.goal)
+        """The source's thrust."""
         return self.source.value(attitude, position_z)

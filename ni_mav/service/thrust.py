@@ -66,7 +66,7 @@ class HoverThrust:
     def value(self, attitude, position_z: float | None) -> float:
         """Normalised thrust in [0, 1] for the attitude (roll, pitch, yaw) [rad]."""
         force = self.airframe.hover_thrust * tilt_compensation(attitude[0], attitude[1], HOVER_TILT_LIMIT)
-        return float(np.clip(self.airframe.normalise_thrust(force), 0.0, 1.0))
+        return min(max(self.airframe.normalise_thrust(force), 0.0), 1.0)
 
 
 class FixedThrust:
@@ -129,7 +129,7 @@ class AltitudeThrust:
             force = self.airframe.hover_thrust - self.kp * error + self.v
             self.v = self.a * self.v + self.b * error
         force *= tilt_compensation(attitude[0], attitude[1], self.max_tilt)
-        return float(np.clip(self.airframe.normalise_thrust(force), 0.0, 1.0))
+        return min(max(self.airframe.normalise_thrust(force), 0.0), 1.0)
 
 
 def make_thrust(config, airframe=None):

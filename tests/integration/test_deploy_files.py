@@ -46,6 +46,9 @@ def unit_directives(path: Path) -> dict[str, dict[str, list[str]]]:
     ("ProtectSystem", "strict"),
     ("ProtectHome", "yes"),
     ("PrivateTmp", "yes"),
+    ("CPUSchedulingPolicy", "fifo"),
+    ("CPUSchedulingResetOnFork", "yes"),
+    ("LimitMEMLOCK", "infinity"),
 ])
 def test_unit_has_required_directive(key, expected):
     service = unit_directives(UNIT)["Service"]

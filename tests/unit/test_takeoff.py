@@ -24,11 +24,10 @@ def test_the_height_reference_ramps_at_the_climb_rate_after_an_expected_take_off
     climb.expect()
     climb.engage(-0.1)                             # NED z: 0.1 m up
     assert climb.climbing and climb.source.target == pytest.approx(0.1)
-    for _ in range(250):                           # 1 s
-        climb.value((0.0, 0.0, 0.0), -0.1)
+    climb.advance(100.0)                           # the ramp's clock starts here
+    climb.advance(101.0)                           # 1 s, however many ticks came between
     assert climb.source.target == pytest.approx(0.6)
-    for _ in range(1000):
-        climb.value((0.0, 0.0, 0.0), -0.1)
+    climb.advance(105.0)
     assert not climb.climbing and climb.source.target == pytest.approx(2.1)
 
 
@@ -36,7 +35,10 @@ def test_the_ramp_gives_no_thrust_step():
     climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
     climb.expect()
     climb.engage(0.0)
-    thrusts = [climb.value((0.0, 0.0, 0.0), 0.0) for _ in range(5)]
+    thrusts = []
+    for k in range(5):
+        climb.advance(k * PERIOD)
+        thrusts.append(climb.value((0.0, 0.0, 0.0), 0.0))
     assert abs(thrusts[0] - AIRFRAME.hover_throttle) < 0.01
     assert max(b - a for a, b in zip(thrusts, thrusts[1:])) < 0.005
 
@@ -45,6 +47,7 @@ def test_without_the_service_s_arm_an_engagement_holds_its_height():
     climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
     climb.engage(-5.0)
     assert not climb.climbing
+    climb.advance(10.0)
     climb.value((0.0, 0.0, 0.0), -5.0)
     assert climb.source.target == 5.0
 
@@ -79,7 +82,9 @@ def test_ardupilot_climb_rate_hold_climbs_through_the_wrappers():
                          period=PERIOD)
     climb.expect()
     climb.engage(0.0)
-    thrust = [climb.value((0.0, 0.0, 0.0), 0.0) for _ in range(250)][-1]
+    climb.advance(0.0)
+    climb.advance(1.0)
+    thrust = climb.value((0.0, 0.0, 0.0), 0.0)
     assert thrust == pytest.approx(HOLD_ALTITUDE + 0.5 / (2.0 * 2.5), abs=1e-3)   # 0.5 m/s asked
     wrapped = LevelAttitudeThrust(altitude_hold())
     assert height_hold(wrapped) is wrapped.inner
