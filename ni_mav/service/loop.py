@@ -156,11 +156,12 @@ class SampleClockedTicker:
         self.deadline_ticks = 0
 
     def notify(self) -> None:
-        """A new sample is in: wake the loop (or let its next wait return at once)."""
-        if self._waiter is not None and not self._waiter.done():
-            self._waiter.set_result(True)
-        else:
+        """A new sample is in: wake the loop (or let its next wait return at once). Samples that
+        come after the loop was woken but before it ran are the one it will read: one tick."""
+        if self._waiter is None:
             self._pending = True
+        elif not self._waiter.done():
+            self._waiter.set_result(True)
 
     async def next_tick(self) -> Tick:
         """Wait for a sample or the deadline, whichever comes first, and describe the tick."""

@@ -84,3 +84,32 @@ def test_real_event_loop_keeps_the_rate():
     assert 240 <= last.index <= 260
     assert len(served) + ticker.skipped == last.index
     assert all(0.0 <= t.lateness < 0.004 for t in served)
+
+
+# ------------------------------------------------------------------ the sample clock, over UDP
+def test_sample_clock_runs_the_law_on_each_sample_and_holds_through_a_short_gap(tmp_path):
+    """`[loop] clock = "sample"` against ni-mav-sitl: every ACTIVE tick that is not a deadline
+    tick used a new ATTITUDE, and a 30 ms stall (below the 50 ms stale-attitude timeout) is met
+    by deadline ticks, the first of which sends the last command again, without a failsafe."""
+    from ni_mav.config import default_config_path, load_config
+    from ni_mav.records import read_loop_csv
+    from ni_mav.service.testing import engaged_for, fly
+    from sitl.testing import running_sitl
+
+    config = load_config(default_config_path())
+    assert config.loop.clock == "sample"
+    with running_sitl(faults=["attitude_stall@6+0.03"], truth_log=False) as vehicle:
+        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=30,
+                     until=lambda s: engaged_for(s) > 4.0)
+    assert flight.reason == "condition met", flight.service.machine.history
+    counters = flight.service.counters
+    assert counters.failsafes == 0
+    assert counters.held >= 1 and counters.missing_samples >= 3      # 30 ms at 6 ms deadlines
+    columns = read_loop_csv(next(tmp_path.glob("ni-mav-*.csv")))
+    active = [k for k, s in enumerate(columns["state"]) if s == "ACTIVE"]
+    boot = [columns["boot_ms"][k] for k in active]
+    repeated = sum(1 for a, b in zip(boot, boot[1:]) if b == a)
+    # A tick that reused a sample was a deadline tick: the records and the clock agree.
+    assert 1 <= repeated <= counters.missing_samples
+    print(f"measured: sample clock, 30 ms ATTITUDE stall: {counters.missing_samples} deadline "
+          f"ticks, {counters.held} held, {repeated} ACTIVE rows on a reused sample of {len(active)}")

@@ -62,3 +62,15 @@ def test_the_config_picks_the_clock():
     timer.notify()                                            # harmless on the timer
     with pytest.raises(ValueError):
         SampleClockedTicker(10.0)
+
+
+def test_samples_after_the_wake_up_but_before_the_tick_ran_make_no_extra_tick():
+    async def run():
+        ticker = SampleClockedTicker(1000.0)
+        loop = asyncio.get_running_loop()
+        loop.call_soon(lambda: (ticker.notify(), ticker.notify(), ticker.notify()))
+        first = await ticker.next_tick()
+        second = await asyncio.wait_for(ticker.next_tick(), timeout=5.0)
+        return first, second
+    first, second = asyncio.run(run())
+    assert first.on_sample and not second.on_sample

@@ -103,3 +103,26 @@ def test_flush_cost_bench_flushes_once_per_interval(tmp_path):
     # the first tick at or after each interval flushes: every ceil(interval / period) ticks
     assert cost["flushes"] == math.ceil(250.0 / math.ceil(interval / period - 1e-9))
     assert 0.0 < cost["flush_p50_s"] <= cost["flush_max_s"]
+
+
+def csv_row(k: int) -> LoopRow:
+    return LoopRow(t=0.004 * k, state="ACTIVE", attitude=(0.1, 0.0, 0.0), reference=(0.0,) * 3,
+                   torque=(0.0,) * 3, filter_state=(0.0,) * 3, thrust=0.5, period=0.004,
+                   latency=0.0003, overrun=False, boot_ms=float(1000 + 4 * k))
+
+
+def test_csv_rows_are_formatted_at_the_flush_and_none_is_lost_on_close(tmp_path):
+    """Rows wait in memory until the flush (what a SIGKILL can lose: the rows since the last
+    flush); close (SIGTERM, end of a run) writes every pending row."""
+    writer = LoopCsvWriter(tmp_path / "loop.csv")
+    for k in range(3):
+        writer.write(csv_row(k))
+    assert len((tmp_path / "loop.csv").read_text().splitlines()) <= 1      # no row on disk yet
+    writer.flush()
+    assert len(read_loop_csv(tmp_path / "loop.csv")["t"]) == 3
+    for k in range(3, 7):
+        writer.write(csv_row(k))
+    writer.close()
+    columns = read_loop_csv(tmp_path / "loop.csv")
+    assert columns["boot_ms"] == [1000.0 + 4 * k for k in range(7)]
+    writer.write(csv_row(7))                                  # after close: ignored, no error
