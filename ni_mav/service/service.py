@@ -491,6 +491,7 @@ class NiMavService:
         return self._send_safe(self.plan.stream_before_hold)
 
     def _enter_failsafe(self, now: float, present: frozenset) -> _Output:
+        self._last_command = None
         self.counters.failsafes += 1
         self.timers.failsafe_started = now
         self.timers.hold_requested_at = None
@@ -522,6 +523,7 @@ class NiMavService:
         if not self._law_warm:       # else the standby law was already flying: keep its state
             self.controller.reset()
         self.thrust.engage(self.vehicle.position_z)
+        self._last_command = None                # nothing of an earlier engagement is held
         self._reference_waits_for_climb = self.thrust.climbing
         self._level_during_climb = np.array([0.0, 0.0, euler[2]])
         if not self._reference_waits_for_climb:

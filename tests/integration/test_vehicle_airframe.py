@@ -158,30 +158,28 @@ OPEN_LOOP_BOUND_M = 4.0
 ARDUPILOT_OPEN_LOOP_BOUND_M = OPEN_LOOP_BOUND_M
 
 
-def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
-    config = steps_config()
-    with caplog.at_level("INFO"):
-        with running_sitl(config=heavier_vehicle_config(tmp_path),
-                          truth_log=tmp_path / "truth.npz") as vehicle:
-            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
-                         until=lambda s: engaged_for(s) > 20.5)
+def heavier_vehicle_height_change(tmp_path, config, **sitl_options) -> float:
+    """Fly ``config`` for 20 s against the 8 % heavier vehicle; the largest height change [m]."""
+    with running_sitl(config=heavier_vehicle_config(tmp_path), truth_log=tmp_path / "truth.npz",
+                      **sitl_options) as vehicle:
+        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
+                     until=lambda s: engaged_for(s) > 20.5)
     assert flight.reason == "condition met", flight.service.machine.history
+    return height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
+
+
+def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
+    with caplog.at_level("INFO"):
+        change = heavier_vehicle_height_change(tmp_path, steps_config())
     assert "hover throttle 0.236 from MPC_THR_HOVER (the airframe file predicts 0.218, +8.0 %)" \
         in caplog.text
-    change = height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
     print(f"measured: PX4, 8 % heavier vehicle, 20 s of +-10 deg steps, thrust hover on "
           f"MPC_THR_HOVER: height change {change:.2f} m")
     assert change < OPEN_LOOP_BOUND_M
 
 
 def test_px4_altitude_mode_holds_a_heavier_vehicle_within_half_a_metre(tmp_path):
-    config = steps_config("altitude")
-    with running_sitl(config=heavier_vehicle_config(tmp_path),
-                      truth_log=tmp_path / "truth.npz") as vehicle:
-        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
-                     until=lambda s: engaged_for(s) > 20.5)
-    assert flight.reason == "condition met", flight.service.machine.history
-    change = height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
+    change = heavier_vehicle_height_change(tmp_path, steps_config("altitude"))
     print(f"measured: PX4, 8 % heavier vehicle, 20 s of +-10 deg steps, thrust altitude: "
           f"height change {change:.3f} m")
     assert change < 0.5
@@ -190,20 +188,15 @@ def test_px4_altitude_mode_holds_a_heavier_vehicle_within_half_a_metre(tmp_path)
 #: Gains for body-rate set-points, as in test_service_ardupilot.py.
 RATES_GAINS = dict(kp=(6.0, 6.0, 1.2), gamma=((65.0, 0, 0), (0, 65.0, 0), (0, 0, 10.0)),
                    phi=(0.77, 0.77, 5.0))
+RATES_STEPS = dict(output=replace(DEFAULT.output, mode="rates"),
+                   controller=replace(DEFAULT.controller, **RATES_GAINS))
 
 
 def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
-    config = steps_config(output=replace(DEFAULT.output, mode="rates"),
-                          controller=replace(DEFAULT.controller, **RATES_GAINS))
     with caplog.at_level("INFO"):
-        with running_sitl(autopilot="ardupilot", config=heavier_vehicle_config(tmp_path),
-                          params={"GUID_OPTIONS": 8},
-                          truth_log=tmp_path / "truth.npz") as vehicle:
-            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
-                         until=lambda s: engaged_for(s) > 20.5)
-    assert flight.reason == "condition met", flight.service.machine.history
+        change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS),
+                                               autopilot="ardupilot", params={"GUID_OPTIONS": 8})
     assert "hover throttle 0.236 from MOT_THST_HOVER" in caplog.text
-    change = height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
     print(f"measured: ArduCopter (GUID_OPTIONS 8), 8 % heavier vehicle, 20 s of +-10 deg steps, "
           f"thrust hover on MOT_THST_HOVER: height change {change:.2f} m")
     assert change < ARDUPILOT_OPEN_LOOP_BOUND_M
@@ -212,14 +205,8 @@ def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
 def test_ardupilot_climb_rate_semantics_hover_holds_within_half_a_metre(tmp_path):
     """ArduCopter's default (GUID_OPTIONS 0): ``hover`` sends 0.5, "hold altitude", and
     ArduCopter's own altitude loop holds it whatever the mass."""
-    config = steps_config(output=replace(DEFAULT.output, mode="rates"),
-                          controller=replace(DEFAULT.controller, **RATES_GAINS))
-    with running_sitl(autopilot="ardupilot", config=heavier_vehicle_config(tmp_path),
-                      truth_log=tmp_path / "truth.npz") as vehicle:
-        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
-                     until=lambda s: engaged_for(s) > 20.5)
-    assert flight.reason == "condition met", flight.service.machine.history
-    change = height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
+    change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS),
+                                           autopilot="ardupilot")
     print(f"measured: ArduCopter (GUID_OPTIONS 0), 8 % heavier vehicle, 20 s of +-10 deg steps, "
           f"thrust hover (0.5, hold): height change {change:.3f} m")
     assert change < 0.5
