@@ -29,6 +29,11 @@ dead companion's last set-point (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT; abov
 offboard-loss action and COM_RCL_EXCEPT. ACTIVE starts only when the autopilot's HEARTBEAT shows
 OFFBOARD / GUIDED_NOGPS, never on an acknowledgement alone; a refusal is said once, with the
 parameter to fix.
+
+The law runs as each ATTITUDE arrives ([loop] clock = "sample"; a deadline tick 1.5 periods after
+the last one watches for missing samples). Before anything else it asks for real-time
+scheduling ([loop] realtime = "auto": SCHED_FIFO at realtime_priority, memory locked) and prints
+what it got, or that it was not permitted and what would permit it.
 """
 
 EPILOG = """\
