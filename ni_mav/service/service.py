@@ -136,6 +136,7 @@ class NiMavService:
         self.ticker = make_ticker(config.loop, self.clock)
         self._sample_clock = config.loop.clock == "sample"
         self._tick_on_sample = False
+        self._tick_sample_count = 0
         self._missing_samples = 0
         self._hold_this_tick = False
         self._last_command = None
@@ -547,8 +548,12 @@ class NiMavService:
         """Sample clock: a tick without a new ATTITUDE holds the last command once (one period);
         the next ones run the law on the latest sample, as the timer clock does, until the
         stale-attitude failsafe (``[safety] attitude_timeout_ms``) takes over."""
-        self._tick_on_sample = tick.on_sample
-        if tick.on_sample or not self._sample_clock:
+        # Fresh = a sample was accepted since the last tick. Not ``tick.on_sample`` alone: a sample
+        # can land between a deadline's expiry and the tick it wakes, and is then used at once.
+        count = self.vehicle.attitude_count
+        fresh, self._tick_sample_count = count != self._tick_sample_count, count
+        self._tick_on_sample = fresh
+        if fresh or not self._sample_clock:
             self._missing_samples = 0
             self._hold_this_tick = False
             return

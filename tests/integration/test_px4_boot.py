@@ -53,7 +53,9 @@ def test_arm_true_waits_out_the_preflight_checks_and_engages_on_the_ground():
 
 
 def test_mission_computer_lost_and_regained_are_announced():
-    params = {**PX4_COMPANION_SETUP, "COM_OBC_LOSS_T": 1.0}
+    # 1.5 s, not 1 s: the companion's HEARTBEAT comes at 1 Hz, so a 1 s timeout would be missed
+    # by any millisecond of scheduling delay (PX4's default is 5 s).
+    params = {**PX4_COMPANION_SETUP, "COM_OBC_LOSS_T": 1.5}
     texts: list = []
     with running_sitl(params=params, truth_log=False) as vehicle:
         gcs = mavlink_client(vehicle.gcs_url)
@@ -72,6 +74,6 @@ def test_mission_computer_lost_and_regained_are_announced():
     assert first.reason == "condition met" and second.reason == "condition met"
     assert lost is not None, texts
     print(f"measured: 'Connection to mission computer lost' {lost - stopped:.2f} s after the "
-          "service stopped (COM_OBC_LOSS_T 1 s)")
+          "service stopped (COM_OBC_LOSS_T 1.5 s)")
     assert 0.5 < lost - stopped < 3.0
     assert "Onboard controller regained" in [text for _, text in texts]

@@ -98,7 +98,8 @@ def test_sample_clock_runs_the_law_on_each_sample_and_holds_through_a_short_gap(
 
     config = load_config(default_config_path())
     assert config.loop.clock == "sample"
-    with running_sitl(faults=["attitude_stall@6+0.03"], truth_log=False) as vehicle:
+    # The stall at 4 s of the SITL's boot clock falls inside ACTIVE (from about 1.7 s to 5.7 s).
+    with running_sitl(faults=["attitude_stall@4+0.03"], truth_log=False) as vehicle:
         flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=30,
                      until=lambda s: engaged_for(s) > 4.0)
     assert flight.reason == "condition met", flight.service.machine.history
@@ -109,7 +110,8 @@ def test_sample_clock_runs_the_law_on_each_sample_and_holds_through_a_short_gap(
     active = [k for k, s in enumerate(columns["state"]) if s == "ACTIVE"]
     boot = [columns["boot_ms"][k] for k in active]
     repeated = sum(1 for a, b in zip(boot, boot[1:]) if b == a)
-    # A tick that reused a sample was a deadline tick: the records and the clock agree.
-    assert 1 <= repeated <= counters.missing_samples
+    # A tick that reused a sample was a deadline tick: the records and the clock agree, and the
+    # 30 ms gap met several (every 6 ms).
+    assert 3 <= repeated <= counters.missing_samples
     print(f"measured: sample clock, 30 ms ATTITUDE stall: {counters.missing_samples} deadline "
           f"ticks, {counters.held} held, {repeated} ACTIVE rows on a reused sample of {len(active)}")

@@ -155,17 +155,21 @@ def height_change_over(flight, truth, seconds: float) -> float:
 OPEN_LOOP_BOUND_M = 4.0
 #: ArduCopter's rate loop reads its gyro through INS_GYRO_FILTER (20 Hz), so its D term dithers
 #: the motors less than PX4's (measured 1.07 m in 20 s; 6.3 m before the SITL had the filter).
+#: Its test flies 10 s (the adoption of MOT_THST_HOVER is the point; 20 s of open-loop drift is
+#: PX4's test).
 ARDUPILOT_OPEN_LOOP_BOUND_M = OPEN_LOOP_BOUND_M
 
 
-def heavier_vehicle_height_change(tmp_path, config, **sitl_options) -> float:
-    """Fly ``config`` for 20 s against the 8 % heavier vehicle; the largest height change [m]."""
+def heavier_vehicle_height_change(tmp_path, config, seconds: float = 20.0,
+                                  **sitl_options) -> float:
+    """Fly ``config`` for ``seconds`` against the 8 % heavier vehicle; the largest height
+    change [m] over them."""
     with running_sitl(config=heavier_vehicle_config(tmp_path), truth_log=tmp_path / "truth.npz",
                       **sitl_options) as vehicle:
         flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=45,
-                     until=lambda s: engaged_for(s) > 20.5)
+                     until=lambda s: engaged_for(s) > seconds + 0.5)
     assert flight.reason == "condition met", flight.service.machine.history
-    return height_change_over(flight, np.load(tmp_path / "truth.npz"), 20.0)
+    return height_change_over(flight, np.load(tmp_path / "truth.npz"), seconds)
 
 
 def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
@@ -194,12 +198,12 @@ RATES_STEPS = dict(output=replace(DEFAULT.output, mode="rates"),
 
 def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
     with caplog.at_level("INFO"):
-        change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS),
+        change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS), seconds=10.0,
                                                autopilot="ardupilot", params={"GUID_OPTIONS": 8})
     assert "hover throttle 0.236 from MOT_THST_HOVER" in caplog.text
-    print(f"measured: ArduCopter (GUID_OPTIONS 8), 8 % heavier vehicle, 20 s of +-10 deg steps, "
+    print(f"measured: ArduCopter (GUID_OPTIONS 8), 8 % heavier vehicle, 10 s of +-10 deg steps, "
           f"thrust hover on MOT_THST_HOVER: height change {change:.2f} m")
-    assert change < ARDUPILOT_OPEN_LOOP_BOUND_M
+    assert change < ARDUPILOT_OPEN_LOOP_BOUND_M / 2            # open loop: 10 s, half the 20 s bound
 
 
 def test_ardupilot_climb_rate_semantics_hover_holds_within_half_a_metre(tmp_path):
