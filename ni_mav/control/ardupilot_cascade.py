@@ -321,8 +321,8 @@ class ArduPilotCascade:
         See :class:`ni_mav.control.ardupilot_input_shaping.InputShaper` (``shaper``:
         ``"first_order"`` for ArduCopter <= 4.5, ``"command_model"`` for 4.7+).
     gyro_filter_hz : float
-        ``INS_GYRO_FILTER`` [Hz]: the 2nd-order Butterworth low-pass on the gyro both stages read
-        (``AP_InertialSensor``); 0 for none.
+        ``INS_GYRO_FILTER`` [Hz]: the 2nd-order Butterworth low-pass on the gyro the rate loop
+        reads (``AP_InertialSensor``); 0 for none.
     """
 
     uses_gyro = True
