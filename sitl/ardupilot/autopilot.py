@@ -35,9 +35,9 @@ loop holds the integrated attitude. The attitude target moves as the emulated ve
 4.5 with the first-order ``input_shaping_angle``, 4.8 with the jerk-limited
 ``attitude_command_model`` (:mod:`ni_mav.control.ardupilot_input_shaping`), which makes a 10 deg
 step on ArduPilot SITL's quad rise in about 0.45 s instead of 0.25 s. Collective: the message's
-thrust through ArduPilot's angle boost (``GUID_OPTIONS`` bit 3), or the climb-rate loop. No set-point for ``GUID_TIMEOUT``: level
-(yaw of the current target), rates 0, climb rate 0, thrust semantic dropped for climb rate, as
-ArduCopter, which sends no STATUSTEXT then.
+thrust through ArduPilot's angle boost (``GUID_OPTIONS`` bit 3), or the climb-rate loop. No
+set-point for ``GUID_TIMEOUT``: level (yaw of the current target), rates 0, climb rate 0, thrust
+semantic dropped for climb rate, as ArduCopter, which sends no STATUSTEXT then.
 
 ArduCopter quirks kept on purpose: the guided angle state persists across mode changes
 (entering GUIDED_NOGPS after a thrust-semantic session flies the last thrust until a new
