@@ -7,6 +7,8 @@ All angles in radians.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Largest |pitch| [rad] used when inverting the Euler-rate map; W(eta) is singular at +-90 deg.
@@ -18,6 +20,12 @@ def wrap_pi(angle):
     wrapped = np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
     wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
     return wrapped if np.ndim(wrapped) else float(wrapped)
+
+
+def wrap_pi_scalar(angle: float) -> float:
+    """:func:`wrap_pi` for one float, without numpy (the per-sample paths): (-pi, pi] [rad]."""
+    wrapped = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
 
 
 def attitude_error(attitude, reference) -> np.ndarray:

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ni_mav.control.angles import PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body
+from ni_mav.control.angles import (PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body,
+                                   wrap_pi_scalar)
 
 DISCRETISATIONS = ("zoh", "tustin")
 #: Sample spacings whose filter coefficients are kept (ATTITUDE's time_boot_ms is whole ms, so a
@@ -239,9 +240,7 @@ class NIAttitudeController:
         roll, pitch, yaw = _three_finite(attitude, "attitude")
         ref = _three_finite(reference, "reference")
         e0, e1 = roll - ref[0], pitch - ref[1]
-        e2 = math.remainder(yaw - ref[2], 2.0 * math.pi)
-        if e2 == -math.pi:
-            e2 = math.pi
+        e2 = wrap_pi_scalar(yaw - ref[2])
         if dt != self.period and self._previous is not None:
             a, b = self._scalar_coefficients(dt)
             (x0, x1, x2), (p0, p1, p2) = self._previous

@@ -15,9 +15,12 @@ reference, so a reference crossing +-180 deg is followed the short way.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from ni_mav.control.angles import wrap_pi_scalar
+
+#: Sample spacings whose poles are kept (as :data:`ni_mav.control.ni.COEFFICIENT_CACHE_SIZE`).
+POLE_CACHE_SIZE = 64
 
 
 def cancelled_zero(kp, gamma, phi) -> np.ndarray:
@@ -37,12 +40,6 @@ def cancelled_zero(kp, gamma, phi) -> np.ndarray:
     gamma = np.diag(gamma) if gamma.ndim == 2 else gamma
     phi = np.broadcast_to(np.asarray(phi, dtype=float), (3,))
     return gamma * phi * (1.0 - 1.0 / (kp * phi))
-
-
-def _wrap(angle: float) -> float:
-    """``wrap_pi`` for one float: (-pi, pi]."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 class ReferencePrefilter:
@@ -91,13 +88,13 @@ class ReferencePrefilter:
         pole = self.pole if dt is None else self._poles.get(dt)
         if pole is None:
             pole = self._pole(dt)
-            if len(self._poles) < 64:
+            if len(self._poles) < POLE_CACHE_SIZE:
                 self._poles[dt] = pole
         s0, s1, s2 = self._state.tolist()
         p0, p1, p2 = pole.tolist()
-        step2 = _wrap(r2 - s2)
+        step2 = wrap_pi_scalar(r2 - s2)
         self._state = np.array([s0 + (1.0 - p0) * (r0 - s0), s1 + (1.0 - p1) * (r1 - s1),
-                                _wrap(s2 + (1.0 - p2) * step2)])
+                                wrap_pi_scalar(s2 + (1.0 - p2) * step2)])
         return self._state.copy()
 
 

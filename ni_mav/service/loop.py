@@ -198,6 +198,6 @@ def _expire(waiter: asyncio.Future) -> None:
 
 def make_ticker(loop_config, clock: Callable[[], float] = time.monotonic):
     """The ticker of a :class:`ni_mav.config.LoopConfig` (``clock``: "sample" or "timer")."""
-    if getattr(loop_config, "clock", "timer") == "sample":
+    if loop_config.clock == "sample":
         return SampleClockedTicker(loop_config.rate_hz, clock=clock)
     return FixedRateTicker(loop_config.rate_hz, clock=clock)

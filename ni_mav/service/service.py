@@ -130,7 +130,7 @@ class NiMavService:
         self.controller = build_attitude_controller(config.controller, config.loop.rate_hz,
                                                     prefilter=config.reference.prefilter)
         self.reference = make_reference(config.reference)
-        self.thrust = TakeoffClimb(make_thrust(config), 0.0, 1.0, config.loop.period)
+        self.thrust = TakeoffClimb(make_thrust(config), 0.0, 1.0)
         self._reference_waits_for_climb = False
         self._level_during_climb = np.zeros(3)
         self.ticker = make_ticker(config.loop, self.clock)
@@ -338,7 +338,7 @@ class NiMavService:
         if self.profile.name == "ardupilot":
             self._adapt_to_ardupilot()
         self.thrust = TakeoffClimb(self.thrust, self.config.thrust.takeoff_height,
-                                   self.config.thrust.takeoff_climb_rate, self.config.loop.period)
+                                   self.config.thrust.takeoff_climb_rate)
         if self.configurator.rate_loop_p is not None:
             self.encoder.rate_p = np.asarray(self.configurator.rate_loop_p, dtype=float)
         self.vehicle.take_reboot()

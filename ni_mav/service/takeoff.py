@@ -44,17 +44,14 @@ class TakeoffClimb:
     height : float
         Climb above the height at engagement [m]; 0 disables the take-off.
     climb_rate : float
-        Ramp rate of the height reference [m/s], > 0.
-    period : float
-        Loop period [s] (kept for the callers' symmetry; the ramp runs on the times given to
-        :meth:`advance`, so it is exact whatever the tick spacing).
+        Ramp rate of the height reference [m/s], > 0. The ramp runs on the times given to
+        :meth:`advance`, so it is exact whatever the tick spacing.
     """
 
-    def __init__(self, source, height: float, climb_rate: float, period: float) -> None:
+    def __init__(self, source, height: float, climb_rate: float) -> None:
         self.source = source
         self.height = float(height)
         self.climb_rate = float(climb_rate)
-        self.period = float(period)
         self.pending = False
         self.climbing = False
         self.start: float | None = None

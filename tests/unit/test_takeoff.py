@@ -20,7 +20,7 @@ def altitude_hold():
 
 
 def test_the_height_reference_ramps_at_the_climb_rate_after_an_expected_take_off():
-    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5)
     climb.expect()
     climb.engage(-0.1)                             # NED z: 0.1 m up
     assert climb.climbing and climb.source.target == pytest.approx(0.1)
@@ -32,7 +32,7 @@ def test_the_height_reference_ramps_at_the_climb_rate_after_an_expected_take_off
 
 
 def test_the_ramp_gives_no_thrust_step():
-    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5)
     climb.expect()
     climb.engage(0.0)
     thrusts = []
@@ -44,7 +44,7 @@ def test_the_ramp_gives_no_thrust_step():
 
 
 def test_without_the_service_s_arm_an_engagement_holds_its_height():
-    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5)
     climb.engage(-5.0)
     assert not climb.climbing
     climb.advance(10.0)
@@ -53,7 +53,7 @@ def test_without_the_service_s_arm_an_engagement_holds_its_height():
 
 
 def test_an_expected_take_off_is_used_once():
-    climb = TakeoffClimb(altitude_hold(), height=1.0, climb_rate=1.0, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=1.0, climb_rate=1.0)
     climb.expect()
     climb.engage(0.0)
     climb.engage(-3.0)                             # re-engaged in the air: hold 3 m
@@ -61,14 +61,14 @@ def test_an_expected_take_off_is_used_once():
 
 
 def test_zero_height_never_climbs():
-    climb = TakeoffClimb(altitude_hold(), height=0.0, climb_rate=0.5, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=0.0, climb_rate=0.5)
     climb.expect()
     climb.engage(0.0)
     assert not climb.climbing
 
 
 def test_no_height_estimate_at_engagement_skips_the_climb_and_says_so(caplog):
-    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5, period=PERIOD)
+    climb = TakeoffClimb(altitude_hold(), height=2.0, climb_rate=0.5)
     climb.expect()
     with caplog.at_level(logging.WARNING):
         climb.engage(None)
@@ -78,8 +78,7 @@ def test_no_height_estimate_at_engagement_skips_the_climb_and_says_so(caplog):
 
 def test_ardupilot_climb_rate_hold_climbs_through_the_wrappers():
     limits = ClimbRateLimits(2.5, 1.5)
-    climb = TakeoffClimb(ClimbRateAltitudeHold(1.0, limits), height=2.0, climb_rate=0.5,
-                         period=PERIOD)
+    climb = TakeoffClimb(ClimbRateAltitudeHold(1.0, limits), height=2.0, climb_rate=0.5)
     climb.expect()
     climb.engage(0.0)
     climb.advance(0.0)
