@@ -116,6 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--speed-report", nargs="?", const=5.0, default=0.0, type=float,
                         metavar="SECONDS", help="print real-time performance every SECONDS "
                         "(default 5 when given)")
+    parser.add_argument("--pacing", choices=("batched", "precise"), default="batched",
+                        help="batched: wake every 2 ms and run the physics steps due (default; "
+                        "asyncio's timers make the streams up to 1 ms late); precise: wake for "
+                        "every physics step, on time to a few microseconds, so ATTITUDE leaves "
+                        "on a clean grid as from a real autopilot's scheduler (costs up to 10 %% "
+                        "of a core more at 1 kHz)")
     return parser
 
 
@@ -207,7 +213,8 @@ async def serve(args, config, specs, signing_key) -> int:
         decimation = max(1, round(simulation.physics_rate_hz / max(args.truth_rate, 1e-3)))
         truth_log = TruthLog(args.truth_log, decimation)
     server = MavlinkServer(simulation, specs, signing_key=signing_key, truth_log=truth_log,
-                           seed=args.seed, report=_say, speed_report=args.speed_report)
+                           seed=args.seed, report=_say, speed_report=args.speed_report,
+                           pacing=args.pacing)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):

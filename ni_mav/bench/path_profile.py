@@ -16,9 +16,18 @@ record      ``Records.record_row`` and two ``record_packet`` (in and out), buffe
 ==========  ========================================================================================
 
 Each stage is timed over ``repeats`` samples with :func:`time.perf_counter_ns` and reported as
-median and 99th percentile [µs]. Asyncio's own cost (the wake-up on the datagram, the tick task)
-is not in these stages; ``ni-mav bench timing`` measures it with the rest end to end (latency,
-CPU share of the real service process).
+median and 99th percentile [µs], twice (:func:`profile_paths`):
+
+* **back to back**: one sample straight after the other, the interpreter and the CPU's caches and
+  branch predictors hot: the cost of the Python itself;
+* **paced**: one sample per loop period with the process asleep in between, as the service runs:
+  after each sleep the caches hold other work and the cost of the same code is two to three
+  times higher (measured on this project's 2-core test machine: 139 µs back to back, 341 µs
+  paced at 250 Hz).
+
+Asyncio's own cost (the wake-up on the datagram, the tick task) is not in these stages;
+``ni-mav bench timing`` measures it with the rest end to end (latency, CPU share of the real
+service process).
 """
 
 from __future__ import annotations
@@ -40,8 +49,16 @@ def attitude_datagram(mav, boot_ms: int, roll: float, pitch: float, yaw: float) 
     return message.pack(mav)
 
 
-def profile_path(config, repeats: int = 5000) -> dict:
-    """Time every stage (module docstring) over ``repeats`` samples; returns the JSON dict."""
+def profile_paths(config, repeats: int = 5000, paced_repeats: int = 1000) -> dict:
+    """Both profiles of the module docstring: ``{"back_to_back": ..., "paced": ...}``, the paced one
+    over ``paced_repeats`` samples at the config's loop rate."""
+    return {"back_to_back": profile_path(config, repeats),
+            "paced": profile_path(config, paced_repeats, pace_s=config.loop.period)}
+
+
+def profile_path(config, repeats: int = 5000, pace_s: float = 0.0) -> dict:
+    """Time every stage (module docstring) over ``repeats`` samples, sleeping ``pace_s`` [s]
+    between samples; returns the JSON dict."""
     from pymavlink.dialects.v20 import common
 
     from ni_mav.control.prefilter import build_attitude_controller
@@ -114,25 +131,33 @@ def profile_path(config, repeats: int = 5000) -> dict:
             if k % 256 == 0:
                 records.flush_due(now, interval=0.0)
                 _drain(receiver)
+            if pace_s > 0.0:
+                time.sleep(pace_s)
         records.close()
     receiver.close()
     sender.close()
     per_stage = {stage: {"p50_us": float(np.percentile(t, 50)) / 1e3,
                          "p99_us": float(np.percentile(t, 99)) / 1e3} for stage, t in times.items()}
     total = sum(times.values())
-    return {"repeats": repeats, "stages": per_stage,
+    return {"repeats": repeats, "pace_s": pace_s, "stages": per_stage,
             "total": {"p50_us": float(np.percentile(total, 50)) / 1e3,
                       "p99_us": float(np.percentile(total, 99)) / 1e3},
             "law_scalar_path": bool(getattr(controller, "scalar_path", False))}
 
 
-def profile_table(profile: dict) -> str:
-    """The profile as a Markdown table (µs per sample)."""
-    lines = ["| stage | p50 [µs] | p99 [µs] |", "|---|---:|---:|"]
-    for stage, cost in profile["stages"].items():
-        lines.append(f"| {stage} | {cost['p50_us']:.1f} | {cost['p99_us']:.1f} |")
-    total = profile["total"]
-    lines.append(f"| **total** | **{total['p50_us']:.1f}** | **{total['p99_us']:.1f}** |")
+def profile_table(profiles: dict) -> str:
+    """:func:`profile_paths` as a Markdown table (µs per sample, back to back and paced)."""
+    hot, paced = profiles["back_to_back"], profiles["paced"]
+    rate = 1.0 / paced["pace_s"]
+    lines = [f"| stage | back to back p50 [µs] | p99 [µs] | paced at {rate:g} Hz p50 [µs] | p99 [µs] |",
+             "|---|---:|---:|---:|---:|"]
+    for stage in hot["stages"]:
+        a, b = hot["stages"][stage], paced["stages"][stage]
+        lines.append(f"| {stage} | {a['p50_us']:.1f} | {a['p99_us']:.1f} | {b['p50_us']:.1f} | "
+                     f"{b['p99_us']:.1f} |")
+    a, b = hot["total"], paced["total"]
+    lines.append(f"| **total** | **{a['p50_us']:.1f}** | **{a['p99_us']:.1f}** | "
+                 f"**{b['p50_us']:.1f}** | **{b['p99_us']:.1f}** |")
     return "\n".join(lines)
 
 

@@ -13,9 +13,20 @@ for ``seconds``, stop it with SIGTERM (an orderly hand-back) and read its per-lo
   from ``/proc/<pid>/stat`` (utime + stime);
 * the ATTITUDE rate the service measured while configuring, and the rate of fresh samples the
   loop consumed while ACTIVE (ticks whose attitude differs from the previous tick's);
+* the samples the loop did not run on: ``sample_gaps`` (consecutive ACTIVE ticks whose
+  ``time_boot_ms`` differ by more than 1.5 periods: a sample was never used, or never sent) and
+  ``deadline_ticks`` (ticks on a sample already used: the stream paused);
 * the cost of flushing the records every :data:`ni_mav.records.FLUSH_INTERVAL_S` (what bounds
   the records a SIGKILL loses), measured on its own (:func:`records_flush_cost`): a flush per
   flush interval of 250 Hz rows and packets, p50 / p99 / max [s] and the share of one core.
+
+The SITL stands in for the flight controller, which has a CPU of its own. With
+``sitl_pacing="precise"`` (the default here) it steps on time to a few microseconds
+(``ni-mav-sitl --pacing precise``), so that the period measured is the service's, not asyncio's
+millisecond timer in the SITL. With ``load`` > 0 that many busy processes run on the machine
+during the measured window, and the SITL is given SCHED_FIFO (when permitted) so that the load
+falls on the companion's side only; whether it was, and the scheduling policy the service got,
+are in the results.
 """
 
 from __future__ import annotations
@@ -28,6 +39,7 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +49,9 @@ import numpy as np
 ACTIVE_TIMEOUT_S = 60.0
 _ACTIVE_LINE = re.compile(r"-> ACTIVE")
 _RATE_LINE = re.compile(r"ATTITUDE rate measured: ([0-9.]+) Hz")
+#: SCHED_FIFO priority given to the SITL under ``--load`` (above the service's default 50: the
+#: flight controller is another CPU, which the companion's load cannot delay).
+SITL_PRIORITY = 60
 
 
 def process_cpu_seconds(pid: int) -> float | None:
@@ -50,11 +65,16 @@ def process_cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def rate_config(source: Path, rate_hz: float, target: Path) -> Path:
-    """Copy of the service config ``source`` at ``rate_hz``, with absolute airframe path and no
-    [log] dir (the command line gives one)."""
+def rate_config(source: Path, rate_hz: float, target: Path, realtime: str | None = None) -> Path:
+    """Copy of the service config ``source`` at ``rate_hz`` (and ``[loop] realtime``, when
+    given), with absolute airframe path and no [log] dir (the command line gives one)."""
     text = source.read_text()
     text = re.sub(r"(?m)^(\s*rate_hz\s*=\s*)[0-9.eE+-]+", rf"\g<1>{rate_hz:g}", text, count=1)
+    if realtime is not None:
+        line = f'realtime = "{realtime}"'
+        text, found = re.subn(r'(?m)^\s*realtime\s*=\s*"[^"]*"', line, text, count=1)
+        if not found:
+            text = re.sub(r"(?m)^(\s*rate_hz\s*=.*)$", rf"\g<1>\n{line}", text, count=1)
     text = re.sub(r'(?m)^(\s*dir\s*=\s*)"[^"]*"', r'\1""', text)
 
     def absolute(match: re.Match) -> str:
@@ -90,14 +110,49 @@ class _Lines:
         return False
 
 
-def measure_rate(config_path: Path, rate_hz: float, seconds: float, workdir: Path) -> dict:
+@contextmanager
+def cpu_hogs(count: int):
+    """``count`` processes that spin on the CPU (nice 0) until the block ends."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        yield hogs
+    finally:
+        for hog in hogs:
+            hog.kill()
+        for hog in hogs:
+            hog.wait(5.0)
+
+
+def make_realtime(pid: int, priority: int) -> bool:
+    """Give process ``pid`` SCHED_FIFO at ``priority``; False when not permitted."""
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+def scheduling_policy(pid: int) -> str | None:
+    """``"SCHED_FIFO"``, ``"SCHED_OTHER"``, ... of a process (None when it is gone)."""
+    try:
+        policy = os.sched_getscheduler(pid)
+    except OSError:
+        return None
+    names = {getattr(os, name): name for name in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR",
+                                                  "SCHED_BATCH", "SCHED_IDLE") if hasattr(os, name)}
+    return names.get(policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0), str(policy))
+
+
+def measure_rate(config_path: Path, rate_hz: float, seconds: float, workdir: Path,
+                 sitl_pacing: str = "precise", load: int = 0, realtime: str | None = None) -> dict:
     """Run SITL + service at one rate and return the measurements (see the module docstring)."""
     from sitl.testing import running_sitl
 
-    config = rate_config(config_path, rate_hz, workdir / f"ni-mav-{rate_hz:g}hz.toml")
+    config = rate_config(config_path, rate_hz, workdir / f"ni-mav-{rate_hz:g}hz.toml", realtime)
     load_before = os.getloadavg()[0]
-    log_dir = workdir / f"logs-{rate_hz:g}hz"
-    with running_sitl(truth_log=False) as vehicle:
+    log_dir = workdir / f"logs-{rate_hz:g}hz-load{load}"
+    with running_sitl(truth_log=False, extra_args=("--pacing", sitl_pacing)) as vehicle:
+        sitl_realtime = make_realtime(vehicle.process.pid, SITL_PRIORITY) if load else False
         command = [sys.executable, "-m", "ni_mav", "run", str(config), "--connect",
                    vehicle.companion_url, "--log-dir", str(log_dir),
                    "--duration", f"{seconds + ACTIVE_TIMEOUT_S:g}"]
@@ -106,12 +161,16 @@ def measure_rate(config_path: Path, rate_hz: float, seconds: float, workdir: Pat
         output = _Lines(service)
         try:
             active = output.wait_for(_ACTIVE_LINE, ACTIVE_TIMEOUT_S, service)
-            window = _cpu_window(service.pid, vehicle.process.pid, seconds)
+            policy = scheduling_policy(service.pid)
+            with cpu_hogs(load):
+                window = _cpu_window(service.pid, vehicle.process.pid, seconds)
         finally:
             _stop(service)
             output.thread.join(5.0)
     csv_path = next(iter(sorted(log_dir.glob("*.csv"))), None)
     result = {"rate_hz": rate_hz, "seconds": seconds, "reached_active": active,
+              "sitl_pacing": sitl_pacing, "load_processes": load, "sitl_realtime": sitl_realtime,
+              "service_policy": policy,
               "load_average_1min": [load_before, os.getloadavg()[0]],
               "exit_code": service.returncode, **window,
               "service_attitude_rate_hz": _reported_rate(output.lines),
@@ -164,6 +223,7 @@ def loop_statistics(csv_path: Path, rate_hz: float, state: str = "ACTIVE") -> di
     if count < 2:
         return stats
     t = np.asarray(columns["t"])[rows]
+    boot_step = np.diff(np.asarray(columns["boot_ms"])[rows]) / 1000.0
     period_error = np.abs(np.asarray(columns["period"])[rows] - 1.0 / rate_hz)
     latency = np.asarray(columns["latency"])[rows]
     latency = latency[np.isfinite(latency)]
@@ -180,6 +240,8 @@ def loop_statistics(csv_path: Path, rate_hz: float, state: str = "ACTIVE") -> di
         "latency_p50": float(np.percentile(latency, 50)) if latency.size else None,
         "latency_p99": float(np.percentile(latency, 99)) if latency.size else None,
         "fresh_attitude_rate_hz": fresh / duration if duration > 0 else None,
+        "sample_gaps": int(np.count_nonzero(boot_step > 1.5 / rate_hz)),
+        "deadline_ticks": int(np.count_nonzero(boot_step == 0.0)),
     })
     return stats
 
@@ -230,31 +292,38 @@ def timing_table(results: list[dict]) -> str:
                Column("SITL CPU [% core]", "sitl_cpu_share", pct, "{:.1f}"),
                Column("ATTITUDE rx [Hz]", "service_attitude_rate_hz", 1.0, "{:.0f}"),
                Column("fresh samples [Hz]", "fresh_attitude_rate_hz", 1.0, "{:.0f}"),
+               Column("sample gaps", "sample_gaps", 1.0, "{:.0f}"),
+               Column("deadline ticks", "deadline_ticks", 1.0, "{:.0f}"),
+               Column("load", "load_processes", 1.0, "{:.0f}"),
+               Column("service sched", lambda r: (r.get("service_policy") or "?").replace(
+                   "SCHED_", "").lower()),
                Column("load avg", lambda r: max(r["load_average_1min"]), 1.0, "{:.1f}"))
     return records_table(results, columns)
 
 
 def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine: dict,
-         profile: dict | None = None) -> int:
-    """``ni-mav bench timing``: measure every rate, print the table, write JSON."""
+         profile: dict | None = None, sitl_pacing: str = "precise", loads=(0,),
+         realtime: str | None = None) -> int:
+    """``ni-mav bench timing``: measure every rate at every load, print the table, write JSON."""
     import shutil
 
     from ni_mav.bench.table import ProgressBar, write_json
 
-    bar = ProgressBar(len(rates), "bench timing")
+    bar = ProgressBar(len(rates) * len(loads), "bench timing")
     results = []
     with tempfile.TemporaryDirectory(prefix="ni-mav-bench-timing-") as tmp:
-        for rate in rates:
-            bar.advance(0, note=f"{rate:g} Hz: starting SITL and service")
-            result = measure_rate(Path(config_path), rate, seconds, Path(tmp))
-            results.append(result)
-            bar.advance(1, note=f"{rate:g} Hz done")
+        for load in loads:
+            for rate in rates:
+                bar.advance(0, note=f"{rate:g} Hz, load {load}: starting SITL and service")
+                results.append(measure_rate(Path(config_path), rate, seconds, Path(tmp),
+                                            sitl_pacing, load, realtime))
+                bar.advance(1, note=f"{rate:g} Hz, load {load} done")
             if keep_logs:
                 shutil.copytree(Path(tmp), Path(keep_logs), dirs_exist_ok=True)
         flush = records_flush_cost(Path(tmp))
     bar.close()
-    print(f"# ni-mav bench timing ({seconds:g} s ACTIVE per rate; {machine['nproc']} x "
-          f"{machine['cpu']}, Python {machine['python']})\n")
+    print(f"# ni-mav bench timing ({seconds:g} s ACTIVE per rate; SITL pacing {sitl_pacing}; "
+          f"{machine['nproc']} x {machine['cpu']}, Python {machine['python']})\n")
     print(timing_table(results))
     print(f"\nrecords flushed every {1000 * flush['flush_interval_s']:.0f} ms (bounds what a SIGKILL "
           f"loses): flush p50 {1e6 * flush['flush_p50_s']:.0f} us, p99 {1e6 * flush['flush_p99_s']:.0f} us, "
@@ -265,11 +334,13 @@ def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine:
                   + "\n  ".join(result["output_tail"]))
     if json_path:
         path = write_json(json_path, {"machine": machine, "config": config_path,
-                                      "seconds": seconds, "results": results,
+                                      "seconds": seconds, "sitl_pacing": sitl_pacing,
+                                      "loads": list(loads), "results": results,
                                       "records_flush": flush, "profile": profile})
         print(f"json: {path}", file=sys.stderr)
     return 0 if all(r["reached_active"] and r.get("ticks", 0) > 1 for r in results) else 1
 
 
-__all__ = ["loop_statistics", "main", "measure_rate", "process_cpu_seconds", "rate_config",
-           "records_flush_cost", "timing_table"]
+__all__ = ["cpu_hogs", "loop_statistics", "main", "make_realtime", "measure_rate",
+           "process_cpu_seconds", "rate_config", "records_flush_cost", "scheduling_policy",
+           "timing_table"]

@@ -40,12 +40,24 @@ loop rate, let the service fly for --seconds in OFFBOARD, and read its per-loop 
 (p50/p99), the service's CPU time as a share of one core (/proc/<pid>/stat while ACTIVE) and the
 ATTITUDE rate it received.
 
+The SITL stands in for the flight controller: by default it steps on time to a few microseconds
+(--sitl-pacing precise), so the period measured is the service's own; "batched" is the SITL's
+default pacing, whose streams are up to 1 ms late (asyncio's millisecond timers).
+
+--load N runs N busy processes during the measured window (e.g. --load 0,2: without, then
+with two hogs on a 2-core machine); the SITL then gets SCHED_FIFO when permitted, since a real
+flight controller's CPU is not the companion's. --realtime overrides the config's [loop]
+realtime for the service (auto / on / off); the table shows the policy it ran with.
+
 --profile first times each stage of one sample in this process, with the service's own objects
 on a real ATTITUDE datagram (decode, vehicle, safety, reference, law, thrust, encode, send,
-record; median and p99 in microseconds), so the cost of the path can be read stage by stage.
+record; median and p99 in microseconds), back to back and paced at the loop rate (the cost of
+the same code with cold caches, as in the service), so the path can be read stage by stage.
 
 examples:
   ni-mav bench timing --rates 250,500,1000 --seconds 10 --json timing.json
+  ni-mav bench timing --rates 250,1000 --load 0,2 --realtime on
+  ni-mav bench timing --rates 250,1000 --load 2 --realtime off
   ni-mav bench timing --profile --rates 250 --seconds 5
   ni-mav bench timing --profile --rates 0        # the profile alone
 """
@@ -114,7 +126,15 @@ def _add_timing(kinds) -> None:
     p.add_argument("--profile", action="store_true",
                    help="time each stage of one sample's path first (microseconds per stage)")
     p.add_argument("--profile-samples", type=int, default=5000, metavar="N",
-                   help="samples the profile times (default 5000)")
+                   help="samples the profile times back to back (default 5000; paced: at most "
+                   "1000)")
+    p.add_argument("--sitl-pacing", choices=("precise", "batched"), default="precise",
+                   help="the SITL's pacing (ni-mav-sitl --pacing; default precise)")
+    p.add_argument("--load", type=_csv, default=["0"], metavar="N,N,...",
+                   help="busy processes during the measured window, one run per value "
+                   "(default 0)")
+    p.add_argument("--realtime", choices=("auto", "on", "off"),
+                   help="the service's [loop] realtime (default: the config's)")
     p.set_defaults(bench_handler=_run_timing)
 
 
@@ -236,9 +256,13 @@ def _run_timing(args) -> int:
 
     try:
         rates = [float(r) for r in args.rates]
+        loads = [int(n) for n in args.load]
     except ValueError:
-        print(f"ni-mav bench timing: --rates must be numbers, got {','.join(args.rates)}",
-              file=sys.stderr)
+        print(f"ni-mav bench timing: --rates must be numbers and --load whole numbers, got "
+              f"--rates {','.join(args.rates)} --load {','.join(args.load)}", file=sys.stderr)
+        return 2
+    if not loads or any(n < 0 or n > 64 for n in loads):
+        print("ni-mav bench timing: --load takes 0..64 processes", file=sys.stderr)
         return 2
     rates = [r for r in rates if r != 0.0] if args.profile else rates
     if (not rates and not args.profile) or any(not (50.0 <= r <= 1000.0) for r in rates) \
@@ -249,12 +273,14 @@ def _run_timing(args) -> int:
     config_path, _ = _default_paths(args.config, None)
     profile = None
     if args.profile:
-        from ni_mav.bench.path_profile import profile_path, profile_table
+        from ni_mav.bench.path_profile import profile_paths, profile_table
         from ni_mav.config import load_config
 
-        profile = profile_path(load_config(config_path), args.profile_samples)
-        print(f"# one sample's path, {profile['repeats']} samples, this process "
-              f"(law float path: {profile['law_scalar_path']})\n")
+        profile = profile_paths(load_config(config_path), args.profile_samples,
+                                min(args.profile_samples, 1000))
+        hot = profile["back_to_back"]
+        print(f"# one sample's path, this process, {hot['repeats']} samples back to back and "
+              f"{profile['paced']['repeats']} paced (law float path: {hot['law_scalar_path']})\n")
         print(profile_table(profile) + "\n")
     if not rates:
         if args.json:
@@ -263,7 +289,8 @@ def _run_timing(args) -> int:
                   file=sys.stderr)
         return 0
     return timing.main(config_path, rates, args.seconds, args.json, args.keep_logs,
-                       machine_info(), profile=profile)
+                       machine_info(), profile=profile, sitl_pacing=args.sitl_pacing,
+                       loads=loads, realtime=args.realtime)
 
 
 # ---------------------------------------------------------------------------------------- sim

@@ -74,6 +74,9 @@ class MavlinkConnection:
         #: Other nodes heard with a HEARTBEAT (their traffic counts as forwarded, not foreign).
         self.known_nodes: set[tuple[int, int]] = set()
         self._queue: asyncio.Queue[Received] = asyncio.Queue(QUEUE_SIZE)
+        #: ``handler(message, arrival)`` for the autopilot's messages, called inside the datagram
+        #: callback instead of queueing them (the service's compute-on-sample path); None queues.
+        self.autopilot_handler: Callable[[object, float], None] | None = None
 
     @classmethod
     def from_config(cls, link, connect: str | None = None, accept_upstream: bool = False,
@@ -113,6 +116,9 @@ class MavlinkConnection:
                 continue
             if source is Source.AUTOPILOT:
                 self.transport.set_peer(addr)
+                if self.autopilot_handler is not None:
+                    self.autopilot_handler(message, arrival)
+                    continue
             try:
                 self._queue.put_nowait(Received(message, arrival, source))
             except asyncio.QueueFull:

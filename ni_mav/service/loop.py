@@ -9,10 +9,11 @@ asyncio timers wake up to about 1 ms late on Linux (the epoll timeout is rounded
 milliseconds); that jitter is reported as ``lateness``, not as an overrun.
 
 :class:`SampleClockedTicker` is the other clock (``[loop] clock = "sample"``): a tick as soon as
-a new ATTITUDE sample is in (the law computes on the sample, so the command leaves a fraction of
-a millisecond after it arrived instead of waiting up to a period for a free-running timer), and
-a *deadline* tick when none has come for ``(1 + grace)`` periods, so the safety checks and the
-stale-attitude failsafe keep their fixed-rate watch.
+a new ATTITUDE sample is in, run inside the datagram callback that decoded it (the law computes
+on the sample, so the command leaves a fraction of a millisecond after it arrived instead of
+waiting up to a period for a free-running timer), and a *deadline* tick when none has come for
+``(1 + grace)`` periods, so the safety checks and the stale-attitude failsafe keep their
+fixed-rate watch.
 """
 
 from __future__ import annotations
@@ -123,7 +124,8 @@ class FixedRateTicker:
 
 
 class SampleClockedTicker:
-    """Tick on each new attitude sample; tick on a deadline when samples stop.
+    """Tick on each new attitude sample, from the receive path itself; tick on a deadline when
+    samples stop.
 
     Parameters
     ----------
@@ -136,8 +138,10 @@ class SampleClockedTicker:
 
     Notes
     -----
-    The receiver calls :meth:`notify` for every accepted sample. A sample that arrives while the
-    loop is busy is not lost: the next :meth:`next_tick` returns at once.
+    :meth:`start` hands the ticks to a plain callback. The receive path calls :meth:`notify` for
+    every accepted sample, inside the datagram callback, and the tick runs there and then: no
+    queue, no task to wake, so the command leaves in the same event-loop iteration the datagram
+    arrived in. Each tick re-arms one timer (``loop.call_later``) for the deadline tick.
     """
 
     def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic,
@@ -149,51 +153,53 @@ class SampleClockedTicker:
         self._clock = clock
         self._last_woke = clock()
         self._index = 0
-        self._pending = False
-        self._waiter: asyncio.Future | None = None
+        self._on_tick: Callable[[Tick], None] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._deadline_handle: asyncio.TimerHandle | None = None
         self.overruns = 0
         self.skipped = 0
         self.deadline_ticks = 0
 
+    def start(self, on_tick: Callable[[Tick], None]) -> None:
+        """Deliver the ticks to ``on_tick(tick)`` from now on (call inside the running loop)."""
+        self._loop = asyncio.get_running_loop()
+        self._on_tick = on_tick
+        self._last_woke = self._clock()
+        self._arm_deadline()
+
+    def stop(self) -> None:
+        """No more ticks (idempotent)."""
+        self._on_tick = None
+        if self._deadline_handle is not None:
+            self._deadline_handle.cancel()
+            self._deadline_handle = None
+
     def notify(self) -> None:
-        """A new sample is in: wake the loop (or let its next wait return at once). Samples that
-        come after the loop was woken but before it ran are the one it will read: one tick."""
-        if self._waiter is None:
-            self._pending = True
-        elif not self._waiter.done():
-            self._waiter.set_result(True)
+        """A new sample is in: tick now (nothing before :meth:`start`)."""
+        if self._on_tick is not None:
+            self._fire(on_sample=True)
 
-    async def next_tick(self) -> Tick:
-        """Wait for a sample or the deadline, whichever comes first, and describe the tick."""
-        deadline = self._last_woke + (1.0 + self.grace) * self.period
-        on_sample = self._pending
-        if not on_sample:
-            now = self._clock()
-            on_sample = await self._wait(deadline - now) if now < deadline else False
-        self._pending = False
-        now = self._clock()
-        if not on_sample:
+    def _deadline_expired(self) -> None:
+        self._deadline_handle = None
+        if self._on_tick is not None:
             self.deadline_ticks += 1
+            self._fire(on_sample=False)
+
+    def _fire(self, on_sample: bool) -> None:
+        now = self._clock()
+        deadline = now if on_sample else self._last_woke + (1.0 + self.grace) * self.period
         self._index += 1
-        tick = Tick(index=self._index, deadline=now if on_sample else deadline, woke=now,
-                    period=now - self._last_woke, skipped=0, on_sample=on_sample)
+        tick = Tick(index=self._index, deadline=deadline, woke=now, period=now - self._last_woke,
+                    skipped=0, on_sample=on_sample)
         self._last_woke = now
-        return tick
+        self._arm_deadline()        # before the tick runs: a tick that raises still has a watch
+        self._on_tick(tick)
 
-    async def _wait(self, timeout: float) -> bool:
-        loop = asyncio.get_running_loop()
-        self._waiter = waiter = loop.create_future()
-        handle = loop.call_later(timeout, _expire, waiter)
-        try:
-            return await waiter
-        finally:
-            handle.cancel()
-            self._waiter = None
-
-
-def _expire(waiter: asyncio.Future) -> None:
-    if not waiter.done():
-        waiter.set_result(False)
+    def _arm_deadline(self) -> None:
+        if self._deadline_handle is not None:
+            self._deadline_handle.cancel()
+        delay = self._last_woke + (1.0 + self.grace) * self.period - self._clock()
+        self._deadline_handle = self._loop.call_later(max(delay, 0.0), self._deadline_expired)
 
 
 def make_ticker(loop_config, clock: Callable[[], float] = time.monotonic):

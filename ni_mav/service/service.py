@@ -135,6 +135,9 @@ class NiMavService:
         self._level_during_climb = np.zeros(3)
         self.ticker = make_ticker(config.loop, self.clock)
         self._sample_clock = config.loop.clock == "sample"
+        self.link.autopilot_handler = self._on_autopilot_message
+        #: Set with the exception of a tick or a message handler that raised inside a callback.
+        self._callback_failure: asyncio.Future | None = None
         self._tick_on_sample = False
         self._tick_sample_count = 0
         self._missing_samples = 0
@@ -250,15 +253,39 @@ class NiMavService:
 
     # =============================================================== tasks
     async def _receiver(self) -> None:
+        """The queued messages: the ground station's (the autopilot's take the direct path)."""
         while True:
             received = await self.link.receive()
             if received.source is Source.AUTOPILOT:
-                samples = self.vehicle.attitude_count
-                self.vehicle.on_message(received.message, received.arrival)
-                if self.vehicle.attitude_count != samples:
-                    self.ticker.notify()
+                self._on_autopilot_message(received.message, received.arrival)
             elif isinstance(self.reference, MavlinkReference):
                 self.reference.on_message(received.message, received.arrival)
+
+    def _on_autopilot_message(self, message, arrival: float) -> None:
+        """An autopilot message, inside the datagram callback that decoded it: the vehicle view
+        takes it, and a new attitude sample ticks the sample clock there and then."""
+        try:
+            samples = self.vehicle.attitude_count
+            self.vehicle.on_message(message, arrival)
+            if self.vehicle.attitude_count != samples:
+                self.ticker.notify()
+        except Exception as exc:  # noqa: BLE001 - handed to the control-loop task, which raises
+            self._fail_from_callback(exc)
+
+    def _tick_from_callback(self, tick: Tick) -> None:
+        try:
+            self._tick(tick)
+        except Exception as exc:  # noqa: BLE001 - handed to the control-loop task, which raises
+            self._fail_from_callback(exc)
+
+    def _fail_from_callback(self, exc: Exception) -> None:
+        """An exception inside an event-loop callback would only be logged by asyncio: raise it
+        in the control-loop task instead, so that the service stops and hands back as for any
+        failed task."""
+        self.ticker.stop()
+        self.link.autopilot_handler = None
+        if self._callback_failure is not None and not self._callback_failure.done():
+            self._callback_failure.set_exception(exc)
 
     async def _heartbeat(self) -> None:
         while True:
@@ -311,9 +338,21 @@ class NiMavService:
             await self._configure()
 
     async def _control_loop(self) -> None:
+        """Sample clock: the ticks run in callbacks (the datagram's, the deadline timer's); this
+        task only waits for one of them to fail. Timer clock: the fixed-rate loop."""
+        self._callback_failure = asyncio.get_running_loop().create_future()
         ticker = self.ticker
+        if self._sample_clock:
+            ticker.start(self._tick_from_callback)
+            try:
+                await self._callback_failure        # only ever raises what a callback raised
+            finally:
+                ticker.stop()
+            return
         while True:
             tick = await ticker.next_tick()
+            if self._callback_failure.done():
+                self._callback_failure.result()     # raises what a message handler raised
             self.counters.overruns, self.counters.skipped = ticker.overruns, ticker.skipped
             self._tick(tick)
 

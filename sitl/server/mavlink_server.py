@@ -4,8 +4,9 @@ The emulated autopilot's flavour (``simulation.flavour``, :mod:`sitl.server.flav
 link's default streams and the parameter table.
 
 One asyncio task paces :class:`sitl.simulation.Simulation` against ``time.monotonic``: every
-wake-up (about every 2 ms) it runs the physics steps that have fallen due, in lockstep at
-``physics_rate_hz``, and after each step sends the telemetry due on each link. Streams are
+wake-up (about every 2 ms; every physics step, on time, with ``pacing="precise"``) it runs the
+physics steps that have fallen due, in lockstep at ``physics_rate_hz``, and after each step sends
+the telemetry due on each link. Streams are
 scheduled on simulated time (:mod:`sitl.server.streams`), so their rates are exact; wall-clock pacing
 only decides when the steps run. If the process falls behind by more than :data:`MAX_LAG`
 (e.g. the CPU is taken), the simulation skips ahead rather than racing to catch up, and the
@@ -26,6 +27,7 @@ With a signing key every link signs what it sends and refuses unsigned or badly 
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import math
 import time
@@ -39,6 +41,7 @@ from ni_mav.link.codec import MavCodec
 from ni_mav.link.counters import LinkCounters
 from ni_mav.link.signing import enable_signing
 from sitl.server.commands import MessageHandler
+from sitl.server.precise_wait import wait_until
 from sitl.px4.link_node_status import PERIOD_S as LINK_STATUS_PERIOD_S
 from sitl.px4.link_node_status import link_node_status_frame
 from sitl.server.streams import StreamSchedule
@@ -49,6 +52,8 @@ log = logging.getLogger(__name__)
 
 #: Target time between wake-ups of the pacing loop [s].
 WAKE_PERIOD = 0.002
+#: Pacings of the physics loop (:class:`MavlinkServer` ``pacing``).
+PACINGS = ("batched", "precise")
 #: Largest lag behind the wall clock the loop catches up on; beyond it, time is skipped [s].
 MAX_LAG = 0.1
 #: Messages not sent while the attitude stream is stalled by a fault.
@@ -91,12 +96,19 @@ class MavlinkServer:
         ``report(line)`` for console lines (link addresses, "ready", speed reports).
     speed_report : float, optional
         Print a real-time performance line every this many seconds (0: never).
+    pacing : {"batched", "precise"}
+        ``"batched"``: wake every :data:`WAKE_PERIOD` and run the steps due (asyncio's timers,
+        late by up to 1 ms). ``"precise"``: wake for every physics step on time to a few
+        microseconds (:mod:`sitl.server.precise_wait`), so the streams leave on a clean grid.
     """
 
     def __init__(self, simulation, links: list[LinkSpec], signing_key: bytes | None = None,
                  truth_log=None, seed: int | None = None, report=print,
-                 speed_report: float = 0.0) -> None:
+                 speed_report: float = 0.0, pacing: str = "batched") -> None:
+        if pacing not in PACINGS:
+            raise ValueError(f"pacing must be one of {PACINGS}, not {pacing!r}")
         self.sim = simulation
+        self.pacing = pacing
         self.specs = list(links)
         self.signing_key = signing_key
         self.truth_log = truth_log
@@ -145,8 +157,14 @@ class MavlinkServer:
 
     async def run(self, stop: asyncio.Event) -> dict:
         """Fly until ``stop`` is set; returns :meth:`summary`. Links must be open."""
-        self._timing.start(self.sim.steps, self.sim.dt)
+        self._timing.start(self.sim.steps, self.sim.dt,
+                           wake_period=self.sim.dt if self.pacing == "precise" else WAKE_PERIOD)
         self._run_due_steps()
+        # Full garbage collections over the start-up heap (numpy, the pymavlink dialects, the
+        # plant) stalled the stream for 2-5 ms every ~0.5 s at 1 kHz; a real autopilot does not
+        # pause. After gc.freeze() they walk only what the flight allocates.
+        gc.collect()
+        gc.freeze()
         self.report("ready")
         next_report = self._timing.wall_start + self.speed_report
         while not stop.is_set():
@@ -154,8 +172,11 @@ class MavlinkServer:
             if self.speed_report > 0 and time.monotonic() >= next_report:
                 self.report(self._timing.line(self.sim.steps))
                 next_report += self.speed_report
-            delay = self._timing.next_wake(self.sim.steps) - time.monotonic()
-            await asyncio.sleep(max(delay, 0.0002))
+            wake = self._timing.next_wake(self.sim.steps)
+            if self.pacing == "precise":
+                await wait_until(wake)
+            else:
+                await asyncio.sleep(max(wake - time.monotonic(), 0.0002))
         return self.summary()
 
     def summary(self) -> dict:
@@ -344,7 +365,7 @@ class MavlinkServer:
 class _Timing:
     """Wall-clock pacing of the physics steps and the real-time statistics."""
 
-    def start(self, steps: int, dt: float) -> None:
+    def start(self, steps: int, dt: float, wake_period: float = WAKE_PERIOD) -> None:
         self.dt = dt
         self.wall_start = time.monotonic()
         self.cpu_start = time.process_time()
@@ -354,7 +375,7 @@ class _Timing:
         self.load = 0.0
         self._window_start = self.wall_start
         self._window_work = 0.0
-        self.wake_steps = max(1, int(round(WAKE_PERIOD / dt)))
+        self.wake_steps = max(1, int(round(wake_period / dt)))
 
     def _target(self) -> int:
         """Steps that should have run by now (the step at the start runs at once)."""

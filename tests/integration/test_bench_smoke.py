@@ -61,12 +61,23 @@ def test_bench_sim_reports_every_plant(tmp_path):
 
 def test_bench_timing_runs_the_sitl_and_the_service(tmp_path):
     out = tmp_path / "timing.json"
-    run = _bench("timing", "--rates", "250", "--seconds", "3", "--json", str(out))
+    run = _bench("timing", "--rates", "250", "--seconds", "3", "--load", "1", "--profile",
+                 "--profile-samples", "50", "--json", str(out))
     assert run.returncode == 0, run.stdout + run.stderr
     for title in ("period err p50 [us]", "latency p99 [ms]", "service CPU [% core]",
-                  "ATTITUDE rx [Hz]", "overruns"):
+                  "ATTITUDE rx [Hz]", "overruns", "sample gaps", "service sched",
+                  "SITL pacing precise", "| paced at 250 Hz p50 [µs] |", "| **total** |"):
         assert title in run.stdout
-    result = json.loads(out.read_text())["results"][0]
+    data = json.loads(out.read_text())
+    for kind in ("back_to_back", "paced"):
+        stages = data["profile"][kind]["stages"]
+        assert set(stages) >= {"decode", "law", "encode", "send"}
+        assert all(cost["p50_us"] > 0 for cost in stages.values())
+    assert data["profile"]["paced"]["pace_s"] == 1 / 250
+    result = data["results"][0]
+    assert result["sitl_pacing"] == "precise" and result["load_processes"] == 1
+    assert result["service_policy"] in ("SCHED_FIFO", "SCHED_OTHER")
+    assert result["sample_gaps"] >= 0 and result["deadline_ticks"] >= 0
     assert result["reached_active"] is True and result["exit_code"] == 0
     assert result["ticks"] > 100
     assert result["service_attitude_rate_hz"] > 0 and result["fresh_attitude_rate_hz"] > 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import os
 import signal
@@ -223,3 +224,39 @@ def test_a_stalled_control_loop_is_caught_by_the_watchdog(tmp_path):
     stalled = service.stalled_at_boot_ms / 1000.0
     assert truth_mode_at(truth, stalled - 0.1) == PX4_OFFBOARD
     assert truth_mode_at(truth, stalled + 0.45) == PX4_HOLD
+
+
+class FailingLawService(NiMavService):
+    """A service whose law raises one second after engaging: inside the datagram callback that
+    the sample clock runs the tick in."""
+
+    failed_at_boot_ms = None
+
+    def _run_law(self, sample, reference):
+        if self.counters.engagements and engaged_for(self) > 1.0:
+            self.failed_at_boot_ms = sample.boot_ms
+            raise RuntimeError("law failed")
+        return super()._run_law(sample, reference)
+
+
+def test_an_error_inside_the_sample_callback_stops_the_service_and_hands_back(tmp_path):
+    """asyncio only logs what a callback raises; the service must stop on it and ask for HOLD,
+    as for any failed task. PX4's own offboard-loss action here is Land (COM_OBL_ACT 0), so Hold
+    is the service's request."""
+    with running_sitl(truth_log=tmp_path / "truth.npz") as vehicle:
+        service = FailingLawService(CONFIG, connect=vehicle.companion_url, log_dir=tmp_path)
+
+        async def main():
+            run = asyncio.create_task(service.run())
+            done, _ = await asyncio.wait([run], timeout=40)
+            assert done, "the service kept running after its law raised"
+            return run.exception()
+        error = asyncio.run(main())
+        time.sleep(0.5)
+    assert isinstance(error, ExceptionGroup)
+    assert any(isinstance(e, RuntimeError) and str(e) == "law failed" for e in error.exceptions)
+    assert service.state is State.STOPPED
+    truth = np.load(tmp_path / "truth.npz")
+    failed = service.failed_at_boot_ms / 1000.0
+    assert truth_mode_at(truth, failed - 0.05) == PX4_OFFBOARD
+    assert truth_mode_at(truth, failed + 0.3) == PX4_HOLD
