@@ -174,10 +174,13 @@ class MavlinkServer:
                 next_report += self.speed_report
             wake = self._timing.next_wake(self.sim.steps)
             if self.pacing == "precise":
-                await wait_until(wake)
+                await wait_until(wake, self._descriptors())
             else:
                 await asyncio.sleep(max(wake - time.monotonic(), 0.0002))
         return self.summary()
+
+    def _descriptors(self) -> list[int]:
+        return [fd for fd in (channel.link.fileno() for channel in self.channels) if fd is not None]
 
     def summary(self) -> dict:
         """Counters and timing: what the exit report and the truth log carry."""

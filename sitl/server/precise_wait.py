@@ -7,17 +7,19 @@ hardware timer, so its ATTITUDE leaves on a clean grid; the service's sample clo
 grid, and to measure the service alone (``ni-mav bench timing --sitl-pacing precise``) the SITL
 must keep it too.
 
-So the pacing loop sleeps in asyncio until :data:`COARSE_MARGIN_S` before the step, serves the
-sockets once, then sleeps outside the event loop until :data:`SPIN_S` before it and spins the
-rest. The spin costs at most :data:`SPIN_S` of CPU per physics step (10 % of a core at 1 kHz); the
-blocking sleep delays the handling of incoming datagrams by at most one step, as an autopilot
-that polls its inputs once per loop does. Small enough to write here; nothing in asyncio or the
+So the pacing loop sleeps in asyncio until :data:`COARSE_MARGIN_S` before the step, then waits
+in ``select.select`` on the links' descriptors (its timeout has microsecond resolution, unlike
+epoll's) until :data:`SPIN_S` before it, handing every datagram that arrives meanwhile to the
+event loop at once, and spins the rest. A set-point is therefore handled as it arrives, as by a
+real autopilot's receive thread, not one step late. The spin costs at most :data:`SPIN_S` of CPU
+per physics step (10 % of a core at 1 kHz). Small enough to write here; nothing in asyncio or the
 standard library does it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import select
 import time
 
 #: Hand the wait over from asyncio to the precise wait this long before the wake-up [s]: more
@@ -27,14 +29,21 @@ COARSE_MARGIN_S = 0.0015
 SPIN_S = 0.0001
 
 
-async def wait_until(wake: float, clock=time.monotonic) -> None:
-    """Return at ``wake`` [s, ``clock``], within microseconds unless the machine preempts us."""
+async def wait_until(wake: float, descriptors=(), clock=time.monotonic) -> None:
+    """Return at ``wake`` [s, ``clock``], within microseconds unless the machine preempts us,
+    serving the event loop whenever one of ``descriptors`` (file numbers) becomes readable."""
     delay = wake - clock()
     if delay > COARSE_MARGIN_S:
         await asyncio.sleep(delay - COARSE_MARGIN_S)
-    await asyncio.sleep(0)                 # serve the sockets once before blocking
-    remaining = wake - clock()
-    if remaining > SPIN_S:
-        time.sleep(remaining - SPIN_S)
+    while True:
+        # Yielding lets the loop run the read callbacks of what has arrived: the loop queues them
+        # behind this task's step, so they run once this task yields.
+        await asyncio.sleep(0)
+        remaining = wake - clock() - SPIN_S
+        if remaining <= 0.0:
+            break
+        readable, _, _ = select.select(descriptors, [], [], remaining)
+        if not readable:
+            break
     while clock() < wake:
         pass

@@ -109,6 +109,10 @@ class Link:
     def accept_sender(self) -> None:
         """Called after received bytes decoded into valid MAVLink (UDP: learn the peer)."""
 
+    def fileno(self) -> int | None:
+        """The descriptor received bytes arrive on (None while closed)."""
+        return None
+
     def describe(self) -> str:
         """One line for the console: where this link sends / listens."""
         raise NotImplementedError
@@ -132,6 +136,10 @@ class UdpLink(Link, asyncio.DatagramProtocol):
         loop = asyncio.get_running_loop()
         local = (self.spec.host, self.spec.port) if self.spec.kind == "udpin" else ("0.0.0.0", 0)
         self.transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=local)
+
+    def fileno(self) -> int | None:
+        sock = None if self.transport is None else self.transport.get_extra_info("socket")
+        return None if sock is None else sock.fileno()
 
     @property
     def local_address(self) -> tuple[str, int]:
@@ -185,6 +193,9 @@ class PtyLink(Link):
         os.set_blocking(self.master, False)
         self.path = os.ttyname(self.slave)
         asyncio.get_running_loop().add_reader(self.master, self._readable)
+
+    def fileno(self) -> int | None:
+        return self.master
 
     def _readable(self) -> None:
         try:

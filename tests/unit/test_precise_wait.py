@@ -46,3 +46,39 @@ def test_unknown_pacing_is_refused():
     assert PACINGS == ("batched", "precise")
     with pytest.raises(ValueError, match="pacing must be one of"):
         MavlinkServer(None, [], pacing="fast")
+
+
+def test_a_datagram_that_arrives_during_the_wait_is_handled_before_the_wake_up(monkeypatch):
+    """The set-point a companion sends while the SITL waits for its next step is handled as it
+    arrives, not after that step (as a real autopilot's receive thread would)."""
+    import socket
+
+    import sitl.server.precise_wait as precise_wait
+    monkeypatch.setattr(precise_wait, "COARSE_MARGIN_S", 1.0)   # the whole wait outside asyncio
+
+    async def run():
+        loop = asyncio.get_running_loop()
+        handled = []
+
+        class Receiver(asyncio.DatagramProtocol):
+            def datagram_received(self, data, addr):
+                handled.append(time.monotonic())
+
+        transport, _ = await loop.create_datagram_endpoint(Receiver, local_addr=("127.0.0.1", 0))
+        address = transport.get_extra_info("sockname")
+        fd = transport.get_extra_info("socket").fileno()
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        wake = time.monotonic() + 0.2
+        threading_send = loop.run_in_executor(None, _send_later, sender, address, 0.1)
+        await wait_until(wake, [fd])
+        await threading_send
+        sender.close()
+        transport.close()
+        return handled, wake
+    handled, wake = asyncio.run(run())
+    assert handled and handled[0] < wake
+
+
+def _send_later(sock, address, delay):
+    time.sleep(delay)
+    sock.sendto(b"x", address)
