@@ -12,16 +12,24 @@ Both are flushed to the operating system on the first loop tick at or after each
 :data:`FLUSH_INTERVAL_S` (the control loop calls :meth:`Records.flush_due` every period: every
 12 ms at 250 Hz), so a service killed with SIGKILL loses at most that much of its records: the
 part a user needs after an incident.
+
+A record that cannot be written (a full disk, an SD card gone read-only) never stops the flight:
+the writer says so once in the log, stops writing, and counts what it could not write
+(:attr:`TlogWriter.lost`, :attr:`LoopCsvWriter.lost`: the packets or rows since its last good
+flush, and every one after). :meth:`Records.lost` sums them for the service's report.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 #: Longest span of records a SIGKILL can lose [s] (the flush cost: ``ni-mav bench timing``).
 FLUSH_INTERVAL_S = 0.01
@@ -51,22 +59,51 @@ class TlogWriter:
         self._file = self.path.open("wb")
         self._clock = clock
         self.packets = 0
+        #: Packets not written after a write error (the first one is logged, once).
+        self.lost = 0
+        self.failure: OSError | None = None
+        self._unflushed = 0
 
     def write(self, packet: bytes) -> None:
         """Record one packet (as received or as sent)."""
+        if self.failure is not None:
+            self.lost += 1
+            return
         if self._file.closed:
             return
-        self._file.write(struct.pack(">Q", int(self._clock() * 1e6)) + packet)
+        try:
+            self._file.write(struct.pack(">Q", int(self._clock() * 1e6)) + packet)
+        except OSError as exc:
+            self._fail(exc, unwritten=1)
+            return
         self.packets += 1
+        self._unflushed += 1
 
     def flush(self) -> None:
         """Hand what was written to the operating system."""
-        if not self._file.closed:
+        if self.failure is not None or self._file.closed:
+            return
+        try:
             self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
+            return
+        self._unflushed = 0
 
     def close(self) -> None:
         """Flush and close."""
-        self._file.close()
+        if self.failure is None and not self._file.closed:
+            self.flush()
+        _close_quietly(self._file)
+
+    def _fail(self, exc: OSError, unwritten: int = 0) -> None:
+        """Stop writing: the packets since the last good flush may not have reached the disk."""
+        self.failure = exc
+        self.lost += self._unflushed + unwritten
+        self.packets -= self._unflushed
+        self._unflushed = 0
+        _say_write_failure(self.path, exc, "packets")
+        _close_quietly(self._file)
 
 
 @dataclass(frozen=True)
@@ -93,6 +130,19 @@ class LoopRow:
                 "nan" if not math.isfinite(self.boot_ms) else str(int(self.boot_ms))]
 
 
+def _say_write_failure(path: Path, exc: OSError, what: str) -> None:
+    log.error("records: cannot write %s (%s): flying on without it; %s not written are counted "
+              "(the exit report's records line)", path, exc.strerror or exc, what)
+
+
+def _close_quietly(handle) -> None:
+    """Close a file whose last flush may fail again (its descriptor is released either way)."""
+    try:
+        handle.close()
+    except OSError:
+        pass
+
+
 def _num(value: float) -> str:
     return "nan" if value is None or not math.isfinite(value) else f"{value:.7g}"
 
@@ -113,9 +163,15 @@ class LoopCsvWriter:
         self._writer.writerow(CSV_COLUMNS)
         self._pending: list[LoopRow] = []
         self.rows = 0
+        #: Rows not written after a write error (the first one is logged, once).
+        self.lost = 0
+        self.failure: OSError | None = None
 
     def write(self, row: LoopRow) -> None:
         """Append one row (formatted at the next flush)."""
+        if self.failure is not None:
+            self.lost += 1
+            return
         if self._file.closed:
             return
         self._pending.append(row)
@@ -123,16 +179,24 @@ class LoopCsvWriter:
 
     def flush(self) -> None:
         """Format the pending rows and hand them to the operating system."""
-        if self._file.closed:
+        if self.failure is not None or self._file.closed:
             return
         pending, self._pending = self._pending, []
-        self._writer.writerows(row.values() for row in pending)
-        self._file.flush()
+        try:
+            self._writer.writerows(row.values() for row in pending)
+            self._file.flush()
+        except OSError as exc:
+            # The rows of this flush, and any still in the file's buffer, may not have reached
+            # the disk: count this flush's as lost (what was buffered before is not known).
+            self.failure, self.lost = exc, self.lost + len(pending)
+            self.rows -= len(pending)
+            _say_write_failure(self.path, exc, "rows")
+            _close_quietly(self._file)
 
     def close(self) -> None:
         """Write what is pending and close."""
         self.flush()
-        self._file.close()
+        _close_quietly(self._file)
 
 
 def read_loop_csv(path: str | Path) -> dict[str, list]:
@@ -186,6 +250,11 @@ class Records:
             if writer is not None:
                 writer.flush()
         return True
+
+    def lost(self) -> dict:
+        """What could not be written: ``{"tlog_packets": n, "csv_rows": n}`` (0 when fine)."""
+        return {"tlog_packets": 0 if self.tlog is None else self.tlog.lost,
+                "csv_rows": 0 if self.csv is None else self.csv.lost}
 
     def paths(self) -> list[Path]:
         """Paths of the open files."""

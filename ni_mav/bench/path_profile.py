@@ -21,9 +21,8 @@ median and 99th percentile [µs], twice (:func:`profile_paths`):
 * **back to back**: one sample straight after the other, the interpreter and the CPU's caches and
   branch predictors hot: the cost of the Python itself;
 * **paced**: one sample per loop period with the process asleep in between, as the service runs:
-  after each sleep the caches hold other work and the cost of the same code is two to three
-  times higher (measured on this project's 2-core test machine: 139 µs back to back, 341 µs
-  paced at 250 Hz).
+  after each sleep the caches hold other work and the same code costs 1.8 to 2.9 times as much
+  (the runs in docs/bench.md, section 2).
 
 Asyncio's own cost (the wake-up on the datagram, the tick task) is not in these stages;
 ``ni-mav bench timing`` measures it with the rest end to end (latency, CPU share of the real

@@ -23,11 +23,11 @@ baseline, never part of the NI path.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ni_mav.airframe import as_control_effectiveness
-from scipy.signal import butter
-
 from ni_mav.control.angles import (
     euler_to_quaternion,
     quaternion_conjugate,
@@ -383,10 +383,22 @@ class Biquad:
 
     @classmethod
     def lowpass(cls, cutoff_hz: float | None, sample_hz: float) -> "Biquad":
-        """Butterworth low-pass (scipy ``butter``), like PX4's ``LowPassFilter2p``."""
+        """2nd-order Butterworth low-pass with the autopilots' own coefficients.
+
+        PX4's ``src/lib/mathlib/math/filter/LowPassFilter2p.hpp`` and ArduPilot's
+        ``libraries/Filter/LowPassFilter2p.cpp`` compute them in closed form (the bilinear
+        transform with pre-warping, ``ohm = tan(pi fc / fs)``); they equal scipy's
+        ``butter(2, fc, fs=fs)`` to 1e-12 (``tests/unit/test_px4_cascade.py``). Written out here
+        because importing ``scipy.signal`` costs about a second at every SITL start.
+        """
         if cutoff_hz is None or cutoff_hz <= 0.0 or cutoff_hz >= 0.5 * sample_hz:
             return cls(None, None)
-        b, a = butter(2, cutoff_hz, btype="low", fs=sample_hz)
+        ohm = math.tan(math.pi * cutoff_hz / sample_hz)
+        damping = 2.0 * math.cos(math.pi / 4.0) * ohm
+        c = 1.0 + damping + ohm * ohm
+        b0 = ohm * ohm / c
+        b = np.array([b0, 2.0 * b0, b0])
+        a = np.array([1.0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - damping + ohm * ohm) / c])
         return cls(b, a)
 
     def reset(self) -> None:

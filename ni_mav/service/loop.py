@@ -95,6 +95,9 @@ class FixedRateTicker:
     def notify(self) -> None:
         """A new sample is in: nothing to do, the timer does not follow the samples."""
 
+    def stop(self) -> None:
+        """Nothing to stop: the control-loop task owns the waits."""
+
     def deadline(self, index: int) -> float:
         """``t_0 + index T`` [s]."""
         return self.start + index * self.period

@@ -55,6 +55,8 @@ class ServiceReport:
     records: list[Path]
     attitude_rate_hz: float | None
     stop_reason: str
+    #: What the records could not write (:meth:`ni_mav.records.Records.lost`).
+    records_lost: dict | None = None
 
     def lines(self) -> list[str]:
         """Human-readable summary lines (printed at exit)."""
@@ -64,4 +66,8 @@ class ServiceReport:
                  "loop: " + " ".join(f"{k}={v}" for k, v in self.loop.items()),
                  f"ATTITUDE rate measured: {rate}"]
         lines += [f"record: {path}" for path in self.records]
+        lost = self.records_lost or {}
+        if any(lost.values()):
+            lines.append(f"records not written (write error): {lost.get('tlog_packets', 0)} tlog "
+                         f"packets, {lost.get('csv_rows', 0)} CSV rows")
         return lines

@@ -224,7 +224,8 @@ class NiMavService:
         self.counters.substituted = self.encoder.substituted
         return ServiceReport(link=self.link.counters.as_dict(), loop=asdict(self.counters),
                              transitions=list(self.machine.history), records=self.records.paths(),
-                             attitude_rate_hz=self.attitude_rate_hz, stop_reason=self.stop_reason)
+                             attitude_rate_hz=self.attitude_rate_hz, stop_reason=self.stop_reason,
+                             records_lost=self.records.lost())
 
     async def _wait_for_stop(self) -> None:
         try:

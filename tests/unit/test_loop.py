@@ -107,5 +107,6 @@ def test_the_config_picks_the_clock():
     timer = make_ticker(LoopConfig(250.0, clock="timer"))
     assert isinstance(timer, FixedRateTicker)
     timer.notify()                                            # harmless on the timer
+    timer.stop()
     with pytest.raises(ValueError):
         SampleClockedTicker(10.0)

@@ -223,3 +223,18 @@ def test_torque_limit_clips_and_stops_windup():
 def test_cascade_needs_the_gyro():
     with pytest.raises(ValueError, match="gyro"):
         Px4Cascade(RATE_HZ, TORQUE_SCALE).update(np.zeros(3), np.zeros(3))
+
+
+def test_biquad_lowpass_has_the_butterworth_coefficients_of_scipy():
+    """The closed form of PX4's / ArduPilot's LowPassFilter2p equals scipy's design."""
+    import numpy as np
+    from scipy.signal import butter
+
+    from ni_mav.control.px4_cascade import Biquad
+
+    for cutoff, rate in ((30.0, 1000.0), (20.0, 400.0), (80.0, 250.0), (124.0, 250.0)):
+        filt = Biquad.lowpass(cutoff, rate)
+        b, a = butter(2, cutoff, btype="low", fs=rate)
+        np.testing.assert_allclose(filt.b, b, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(filt.a, a, rtol=0, atol=1e-12)
+    assert Biquad.lowpass(None, 250.0).b is None and Biquad.lowpass(125.0, 250.0).b is None

@@ -126,3 +126,37 @@ def test_csv_rows_are_formatted_at_the_flush_and_none_is_lost_on_close(tmp_path)
     columns = read_loop_csv(tmp_path / "loop.csv")
     assert columns["boot_ms"] == [1000.0 + 4 * k for k in range(7)]
     writer.write(csv_row(7))                                  # after close: ignored, no error
+
+
+# ------------------------------------------------------------------ a full disk (/dev/full)
+def _row(k: int) -> LoopRow:
+    return LoopRow(t=k * 0.004, state="ACTIVE", attitude=(0.0, 0.0, 0.0), reference=(0.0,) * 3,
+                   torque=(0.0,) * 3, filter_state=(0.0,) * 3, thrust=0.4, period=0.004,
+                   latency=0.0003, overrun=False, boot_ms=float(k))
+
+
+def test_a_full_disk_is_said_once_counted_and_never_raises(caplog):
+    """/dev/full accepts the open and refuses every write with ENOSPC: a real full device."""
+    records = Records(tlog=TlogWriter("/dev/full"), csv=LoopCsvWriter("/dev/full"))
+    with caplog.at_level("ERROR"):
+        for k in range(3000):                       # ~12 s at 250 Hz, far beyond one buffer
+            records.record_row(_row(k))
+            records.record_packet(bytes(40))
+            records.record_packet(bytes(30))
+            records.flush_due(k * 0.004)
+        records.close()
+    said = [r for r in caplog.records if "records: cannot write /dev/full" in r.getMessage()]
+    assert len(said) == 2                           # once per file
+    assert "No space left on device" in said[0].getMessage()
+    lost = records.lost()
+    assert lost["tlog_packets"] == 6000 - records.tlog.packets and lost["tlog_packets"] > 5900
+    assert lost["csv_rows"] == 3000 - records.csv.rows and lost["csv_rows"] > 2900
+
+
+def test_records_that_write_fine_lose_nothing(tmp_path):
+    records = Records.open(tmp_path)
+    for k in range(100):
+        records.record_row(_row(k))
+        records.record_packet(bytes(40))
+    records.close()
+    assert records.lost() == {"tlog_packets": 0, "csv_rows": 0}
