@@ -67,9 +67,14 @@ def body_rates(torque, effectiveness, rate_p, max_rate) -> np.ndarray:
 
 
 def rates_from_normalised(normalised, rate_p, max_rate) -> np.ndarray:
-    """Body-rate set-points [rad/s] from normalised torque: ``normalised / rate_p``, clipped."""
-    rates = np.asarray(normalised, dtype=float) / np.asarray(rate_p, dtype=float)
-    return np.clip(rates, -np.asarray(max_rate), np.asarray(max_rate))
+    """Body-rate set-points [rad/s] from normalised torque: ``normalised / rate_p``, clipped.
+
+    The torque is clipped first (to ``max_rate * rate_p``, the same result for ``rate_p > 0``),
+    so that no finite input overflows on the way (found by tests/unit/test_outputs_properties.py).
+    """
+    rate_p = np.asarray(rate_p, dtype=float)
+    ceiling = np.asarray(max_rate, dtype=float) * rate_p
+    return np.clip(np.asarray(normalised, dtype=float), -ceiling, ceiling) / rate_p
 
 
 def all_finite(*values) -> bool:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
@@ -37,6 +38,7 @@ def _finite(*values) -> bool:
     return all(math.isfinite(float(v)) for v in values)
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")   # no overflow on the way, either
 @given(torque=TORQUES, thrust=ANY, yaw=FINITE)
 def test_actuator_messages_are_finite_and_in_range(torque, thrust, yaw):
     encoder, mav = _encoder("actuator")
@@ -50,6 +52,7 @@ def test_actuator_messages_are_finite_and_in_range(torque, thrust, yaw):
         assert controls[:3] == [0.0, 0.0, 0.0]
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 @given(torque=TORQUES, thrust=ANY, yaw=ANY)
 def test_rates_messages_are_finite_and_within_max_rate(torque, thrust, yaw):
     encoder, mav = _encoder("rates")
@@ -63,6 +66,7 @@ def test_rates_messages_are_finite_and_within_max_rate(torque, thrust, yaw):
         assert encoder.substituted == 1 and rates == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 @given(reference=st.lists(ANY, min_size=3, max_size=3), thrust=ANY, yaw=ANY)
 def test_attitude_messages_carry_a_unit_quaternion(reference, thrust, yaw):
     encoder, mav = _encoder("attitude")
