@@ -63,6 +63,10 @@ class ControllerConfig:
         ``"zoh"`` or ``"tustin"``.
     allow_uncertified : bool
         Fly gains that fail the certificate (SITL research only; logged loudly).
+    ki : tuple of 3 float
+        Integral gain on the attitude error [N m/(rad s)]; 0 = the paper's law (no integrator).
+    integral_limit : tuple of 3 float or None
+        Largest integral torque per axis [N m]; None = half of ``torque_limit``.
     """
 
     kp: tuple[float, float, float]
@@ -71,6 +75,8 @@ class ControllerConfig:
     torque_limit: tuple[float, float, float]
     discretisation: str = "zoh"
     allow_uncertified: bool = False
+    ki: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    integral_limit: tuple[float, float, float] | None = None
 
     @property
     def gamma_matrix(self) -> np.ndarray:
@@ -325,9 +331,18 @@ def _parse_controller(table: Table, airframe: Airframe) -> ControllerConfig:
         limit = table.vector("torque_limit_nm", positive=True, scalar_ok=True, unit="N m")
     discretisation = table.choice("discretisation", ("zoh", "tustin"), "zoh")
     allow = table.boolean("allow_uncertified", False)
+    ki = table.vector("ki", default=(0.0, 0.0, 0.0), scalar_ok=True, unit="N m/(rad s)")
+    if any(k < 0.0 for k in ki):
+        raise table.error("ki", table.raw("ki"), "one or 3 finite numbers >= 0 [N m/(rad s)] "
+                          "(0: no integral action, the paper's law)")
+    integral_limit = None
+    if table.raw("integral_limit_nm", None) is not None:
+        integral_limit = table.vector("integral_limit_nm", positive=True, scalar_ok=True,
+                                      unit="N m")
     table.finish()
     return ControllerConfig(kp=kp, gamma=gamma, phi=phi, torque_limit=limit,
-                            discretisation=discretisation, allow_uncertified=allow)
+                            discretisation=discretisation, allow_uncertified=allow, ki=ki,
+                            integral_limit=integral_limit)
 
 
 def _parse_gamma(table: Table) -> tuple[tuple[float, ...], ...]:

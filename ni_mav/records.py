@@ -41,6 +41,7 @@ CSV_COLUMNS = (
     "torque_x", "torque_y", "torque_z",
     "v_x", "v_y", "v_z",
     "thrust", "period", "latency", "overrun", "boot_ms",
+    "i_x", "i_y", "i_z",
 )
 
 
@@ -121,13 +122,16 @@ class LoopRow:
     latency: float
     overrun: bool
     boot_ms: float = float("nan")
+    #: The integral term [N m] (0 without one; NaN when the law did not run).
+    integral: tuple[float, float, float] = (float("nan"),) * 3
 
     def values(self) -> list:
         """The row in :data:`CSV_COLUMNS` order."""
         return [f"{self.t:.6f}", self.state, *map(_num, self.attitude), *map(_num, self.reference),
                 *map(_num, self.torque), *map(_num, self.filter_state), _num(self.thrust),
                 _num(self.period), _num(self.latency), int(self.overrun),
-                "nan" if not math.isfinite(self.boot_ms) else str(int(self.boot_ms))]
+                "nan" if not math.isfinite(self.boot_ms) else str(int(self.boot_ms)),
+                *map(_num, self.integral)]
 
 
 def _say_write_failure(path: Path, exc: OSError, what: str) -> None:

@@ -169,6 +169,8 @@ class CertificateReport:
     informative_latency_s: float = SENSOR_LATENCY_S
     motor_time_constant: float = 0.0
     inertia: list = field(default_factory=list)
+    #: Integral gain per axis [N m/(rad s)] (beyond the paper; zeros: the paper's law).
+    ki: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     step_deg: float = STEP_DEG
     axes: list[AxisCertificate] = field(default_factory=list)
     loops: list[LoopAnalysis] = field(default_factory=list)
@@ -202,14 +204,15 @@ def certify(config) -> CertificateReport:
     return certify_gains(controller.kp, controller.gamma_matrix, controller.phi, config.loop.rate_hz,
                          airframe.inertia, airframe.motor_time_constant,
                          discretisation=controller.discretisation,
-                         torque_limit=controller.torque_limit, source=str(config.source))
+                         torque_limit=controller.torque_limit, source=str(config.source),
+                         ki=controller.ki)
 
 
 def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
                   delay_samples: int = 1, extra_latency_s: float = 0.0, *,
                   discretisation: str = "zoh", torque_limit=None, step_deg: float = STEP_DEG,
                   informative_latency_s: float = SENSOR_LATENCY_S,
-                  source: str = "") -> CertificateReport:
+                  source: str = "", ki=None) -> CertificateReport:
     """Certify raw NI gains (no config file needed; the tuner and the tests use this).
 
     Parameters
@@ -241,6 +244,10 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         Latency added on top for the informative variant [s].
     source : str
         Where the gains came from, for messages.
+    ki : array_like, shape (3,), optional
+        Integral gain [N m/(rad s)] (:mod:`ni_mav.control.integral`). The paper's conditions are
+        checked on the NI part as before; the integrator enters the sampled closed loop, which
+        must then be stable with it.
 
     Returns
     -------
@@ -258,6 +265,7 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         delay_samples=int(delay_samples), extra_latency_s=float(extra_latency_s),
         informative_latency_s=float(informative_latency_s),
         motor_time_constant=float(motor_time_constant), inertia=inertia_v.tolist(),
+        ki=[0.0, 0.0, 0.0] if ki is None else np.broadcast_to(np.asarray(ki, float), (3,)).tolist(),
         step_deg=float(step_deg), source=source)
     _check_dc_condition(report, kp_v, gamma_m, phi_v, limit)
     _check_definiteness(report, kp_v, gamma_m)
@@ -367,9 +375,10 @@ def _analyse_loop(report, name, kp, gamma_m, phi, group, limit) -> LoopAnalysis:
     gain_args = (kp, gamma_m if len(group) > 1 else np.diag(gamma_m), phi, report.rate_hz,
                  inertia, report.motor_time_constant)
     latency = report.extra_latency_s + report.informative_latency_s
+    ki = np.asarray(report.ki, dtype=float)[group]
     nominal = sampled_loop(*gain_args, report.delay_samples, report.extra_latency_s,
-                           report.discretisation)
-    delayed = sampled_loop(*gain_args, report.delay_samples, latency, report.discretisation)
+                           report.discretisation, ki=ki)
+    delayed = sampled_loop(*gain_args, report.delay_samples, latency, report.discretisation, ki=ki)
     z = nominal.poles()
     s = equivalent_s_poles(z, nominal.period)
     z_late = delayed.poles()

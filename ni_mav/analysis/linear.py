@@ -135,8 +135,12 @@ def axis_filter(gamma, phi, period: float, method: str) -> DiscreteFilter:
 class SampledLoop:
     """The sampled NI loop of ``m`` axes: plant, hold, input delay and the controller's filter.
 
-    State ``x = [plant (2m or 3m), past torque commands (L blocks of m), filter state (m)]`` where
-    ``L`` is the number of held-back commands the delay needs. One period is
+    State ``x = [plant (2m or 3m), past torque commands (L blocks of m), filter state (m),
+    integral (m, only with ki > 0)]`` where ``L`` is the number of held-back commands the delay
+    needs. The integral ``z`` (:mod:`ni_mav.control.integral`) adds ``-Ki z`` to the torque and
+    integrates the error, ``z+ = z + T e``; its anti-windup acts only in the clip, which the linear
+    loop does not have (the clipped step predictions integrate through the clip: conservative).
+    One period is
 
     * ``tau = F x + G r`` (:meth:`torque`, paper eq. ``control_law``), optionally clipped;
     * ``x+ = P x + R r + E tau`` (:meth:`advance`).
@@ -161,6 +165,7 @@ class SampledLoop:
     gamma_old: np.ndarray
     delay_whole: int
     held: int
+    ki: np.ndarray | None = None
 
     @property
     def axes(self) -> int:
@@ -173,20 +178,28 @@ class SampledLoop:
         return self.plant_a.shape[0]
 
     @property
+    def integrates(self) -> bool:
+        """Whether the loop has the integral term (some ``ki > 0``)."""
+        return self.ki is not None and bool(np.any(self.ki > 0.0))
+
+    @property
     def states(self) -> int:
         """Total number of loop states."""
-        return self.plant_states + (self.held + 1) * self.axes
+        return self.plant_states + (self.held + 1 + int(self.integrates)) * self.axes
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(plant, held commands as an (L, m) array, filter state)`` views of a loop state."""
+        """``(plant, held commands as an (L, m) array, controller state)`` views of a loop state;
+        the controller state is the filter's (m), then the integral's (m) if any."""
         p, m = self.plant_states, self.axes
         return x[:p], x[p:p + self.held * m].reshape(self.held, m), x[p + self.held * m:]
 
     def torque(self, x: np.ndarray, reference) -> np.ndarray:
-        """The unclipped torque command computed at this sample, ``-Kp e + v`` [N m]."""
-        plant, _, filt = self.split(x)
-        error = plant[:self.axes] - np.asarray(reference, dtype=float)
-        return -self.kp * error + self.filter.c @ filt + self.filter.d @ error
+        """The unclipped torque command computed at this sample, ``-Kp e + v (- Ki z)`` [N m]."""
+        plant, _, ctrl = self.split(x)
+        m = self.axes
+        error = plant[:m] - np.asarray(reference, dtype=float)
+        tau = -self.kp * error + self.filter.c @ ctrl[:m] + self.filter.d @ error
+        return tau - self.ki * ctrl[m:] if self.integrates else tau
 
     def advance(self, x: np.ndarray, reference, tau: np.ndarray) -> np.ndarray:
         """The loop state one period later, given the torque command ``tau`` sent now [N m].
@@ -194,14 +207,19 @@ class SampledLoop:
         Over the period the plant sees ``u_{k-n-1}`` for the first ``delta`` s of the delay
         fraction, then ``u_{k-n}`` (``n`` whole samples of delay); the filter integrates the error.
         """
-        plant, held, filt = self.split(x)
-        error = plant[:self.axes] - np.asarray(reference, dtype=float)
+        plant, held, ctrl = self.split(x)
+        m = self.axes
+        error = plant[:m] - np.asarray(reference, dtype=float)
         commands = np.vstack([np.asarray(tau, dtype=float)[None, :], held])   # commands[j] = u_{k-j}
         applied_new = commands[self.delay_whole]
         applied_old = commands[self.delay_whole + 1] if self.held > self.delay_whole else 0.0 * tau
         plant_next = self.plant_a @ plant + self.gamma_new @ applied_new + self.gamma_old @ applied_old
-        filt_next = self.filter.a @ filt + self.filter.b @ error
-        return np.concatenate([plant_next, commands[:self.held].ravel(), filt_next])
+        filt_next = self.filter.a @ ctrl[:m] + self.filter.b @ error
+        parts = [plant_next, commands[:self.held].ravel(), filt_next]
+        if self.integrates:
+            # Axes with ki = 0 keep z at 0 (no marginal pole at z = 1 for them).
+            parts.append(np.where(self.ki > 0.0, ctrl[m:] + self.period * error, 0.0))
+        return np.concatenate(parts)
 
     def matrices(self) -> dict[str, np.ndarray]:
         """``F, G`` (torque) and ``P, R, E`` (advance) of the class docstring."""
@@ -232,7 +250,7 @@ class SampledLoop:
 
 def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
                  delay_samples: int = 1, extra_latency_s: float = 0.0,
-                 discretisation: str = "zoh") -> SampledLoop:
+                 discretisation: str = "zoh", ki=None) -> SampledLoop:
     """Build the sampled NI loop of ``m`` axes.
 
     Parameters
@@ -259,6 +277,9 @@ def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: f
         sensor part of the latency).
     discretisation : {"zoh", "tustin"}
         The controller's filter discretisation.
+    ki : array_like, shape (m,), optional
+        Integral gain per axis [N m/(rad s)] (:mod:`ni_mav.control.integral`); None or zeros:
+        the paper's law.
 
     Returns
     -------
@@ -280,7 +301,8 @@ def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: f
     filt = axis_filter(gamma_m if m > 1 else gamma_m[0, 0], _vector(phi, m), period, discretisation)
     return SampledLoop(period=period, delay_s=delay, kp=kp, filter=filt, plant_a=plant_a,
                        gamma_new=b_rest, gamma_old=a_rest @ b_first, delay_whole=whole,
-                       held=whole + (1 if fraction > 0 else 0))
+                       held=whole + (1 if fraction > 0 else 0),
+                       ki=None if ki is None else _vector(ki, m))
 
 
 def equivalent_s_poles(z: np.ndarray, period: float) -> np.ndarray:

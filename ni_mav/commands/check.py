@@ -113,8 +113,14 @@ def _conditions(report: CertificateReport) -> list[str]:
                          (report.sni_discrete, f"SNI, sampled C(z) ({report.discretisation})")):
         lines.append(_sni_line(check, label))
     radius = max((loop.sampled_radius for loop in report.loops), default=None)
+    with_integral = any(k > 0 for k in report.ki)
     lines.append(f"  {_mark(report.sampled_stable)} sampled closed loop stable: max |z| = "
-                 f"{_num(radius, 5)} {'<' if report.sampled_stable else '>='} 1")
+                 f"{_num(radius, 5)} {'<' if report.sampled_stable else '>='} 1"
+                 + (" (with the integral term)" if with_integral else ""))
+    if with_integral:
+        lines.append(f"    integral action ki = [{', '.join(_num(k, 4) for k in report.ki)}] "
+                     f"N m/(rad s): beyond the paper, whose conditions above are the NI part's; "
+                     f"the sampled loop with the integrator is what certifies it")
     return lines
 
 

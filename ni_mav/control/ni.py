@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ni_mav.control.integral import AttitudeIntegral
 from ni_mav.control.angles import (PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body,
                                    wrap_pi_scalar)
 
@@ -122,16 +123,22 @@ class NIAttitudeController:
         Symmetric body-torque limit per axis [N m]. ``None`` means no clipping.
     discretisation : {"zoh", "tustin"}
         See :func:`discretise_filter`.
+    ki : array_like, shape (3,), optional
+        Integral gain on the attitude error per axis [N m/(rad s)] (beyond the paper; ``None`` or
+        zeros: the paper's law). See :mod:`ni_mav.control.integral`.
+    integral_limit : float or array_like, shape (3,), optional
+        Largest ``|Ki z|`` per axis [N m]; default half the torque limit (1e3 N m without one).
 
     Notes
     -----
     The outer filter is a stable first-order lag (pole ``-Gamma Phi``), not an integrator, so
     clipping the output cannot wind anything up: the filter state stays bounded by
-    ``Phi^-1 max|e|`` whatever the actuators do.
+    ``Phi^-1 max|e|`` whatever the actuators do. The optional integral term has its own
+    anti-windup (:class:`ni_mav.control.integral.AttitudeIntegral`).
     """
 
     def __init__(self, kp, gamma, phi, rate_hz: float, torque_limit=None,
-                 discretisation: str = "zoh") -> None:
+                 discretisation: str = "zoh", ki=None, integral_limit=None) -> None:
         self.kp = np.asarray(kp, dtype=float)
         if self.kp.shape != (3,) or not np.all(np.isfinite(self.kp)) or np.any(self.kp <= 0):
             raise ValueError(f"kp must be 3 finite positive values, got {self.kp.tolist()}")
@@ -159,13 +166,15 @@ class NIAttitudeController:
         self._last_torque = np.zeros(3)
         self._saturated = np.zeros(3, dtype=bool)
         self._updates = 0
+        self.integral = _make_integral(ki, integral_limit, self.torque_limit, self.period)
 
     @classmethod
     def from_config(cls, controller, rate_hz: float, torque_limit=None) -> "NIAttitudeController":
         """Build from a :class:`ni_mav.config.ControllerConfig` and the loop rate [Hz]."""
         limit = controller.torque_limit if torque_limit is None else torque_limit
         return cls(controller.kp, controller.gamma, controller.phi, rate_hz,
-                   torque_limit=limit, discretisation=controller.discretisation)
+                   torque_limit=limit, discretisation=controller.discretisation,
+                   ki=controller.ki, integral_limit=controller.integral_limit)
 
     def reset(self, filter_state=None) -> None:
         """Clear the filter state (bumpless engagement when the reference equals the attitude).
@@ -182,6 +191,12 @@ class NIAttitudeController:
         self._last_torque = np.zeros(3)
         self._saturated = np.zeros(3, dtype=bool)
         self._updates = 0
+        self.reset_integral()
+
+    def reset_integral(self) -> None:
+        """Empty the integral term (at engagement: it starts from 0 N m, bumpless)."""
+        if getattr(self, "integral", None) is not None:
+            self.integral.reset()
 
     def update(self, attitude, reference, dt: float | None = None) -> np.ndarray:
         """Advance one sample and return the body torque to apply now.
@@ -220,15 +235,21 @@ class NIAttitudeController:
             flt = self._matrix_filter(dt)
             state, previous_error = self._previous
             self._state = flt.a @ state + flt.b @ previous_error
+            if self.integral is not None:
+                self.integral.redo(dt)
         flt = self.filter
         self._previous = (self._state.copy(), error)
         v = flt.c @ self._state + flt.d @ error
         torque_euler = -self.kp * error + v
+        if self.integral is not None:
+            torque_euler = torque_euler + np.array(self.integral.torque())
         torque = euler_torque_to_body(attitude, torque_euler)
         if self.torque_limit is not None:
             clipped = np.clip(torque, -self.torque_limit, self.torque_limit)
             self._saturated = clipped != torque
             torque = clipped
+        if self.integral is not None:
+            self.integral.advance(error.tolist(), torque.tolist(), self._saturated.tolist())
         self._state = flt.a @ self._state + flt.b @ error
         self._last_error = error
         self._last_torque = torque
@@ -241,15 +262,21 @@ class NIAttitudeController:
         ref = _three_finite(reference, "reference")
         e0, e1 = roll - ref[0], pitch - ref[1]
         e2 = wrap_pi_scalar(yaw - ref[2])
+        integral = self.integral
         if dt != self.period and self._previous is not None:
             a, b = self._scalar_coefficients(dt)
             (x0, x1, x2), (p0, p1, p2) = self._previous
             self._state = np.array([a[0] * x0 + b[0] * p0, a[1] * x1 + b[1] * p1,
                                     a[2] * x2 + b[2] * p2])
+            if integral is not None:
+                integral.redo(dt)
         v0, v1, v2 = self._state.tolist()
         self._previous = ((v0, v1, v2), (e0, e1, e2))
         kp = self._kp
         t0, t1, t2 = v0 - kp[0] * e0, v1 - kp[1] * e1, v2 - kp[2] * e2
+        if integral is not None:
+            i0, i1, i2 = integral.torque()
+            t0, t1, t2 = t0 + i0, t1 + i1, t2 + i2
         # tau_B = W^-T tau_eta in closed form (W of angles.euler_rate_matrix, pitch guarded).
         pitch_w = min(max(pitch, -PITCH_SINGULARITY_GUARD), PITCH_SINGULARITY_GUARD)
         sr, cr = math.sin(roll), math.cos(roll)
@@ -261,6 +288,8 @@ class NIAttitudeController:
                 if torque[i] > limit or torque[i] < -limit:
                     torque[i] = limit if torque[i] > 0.0 else -limit
                     saturated[i] = True
+        if integral is not None:
+            integral.advance((e0, e1, e2), torque, saturated)
         a, b = self._scalar_coefficients(self.period)
         self._state = np.array([a[0] * v0 + b[0] * e0, a[1] * v1 + b[1] * e1, a[2] * v2 + b[2] * e2])
         self._saturated = np.array(saturated)
@@ -290,6 +319,11 @@ class NIAttitudeController:
 
 
     @property
+    def integral_torque(self) -> tuple[float, float, float]:
+        """The integral term ``-Ki z`` used by the last update [N m] (zeros without one)."""
+        return (0.0, 0.0, 0.0) if self.integral is None else self.integral.last_torque
+
+    @property
     def filter_state(self) -> np.ndarray:
         """Current outer-loop state ``v`` [N m] (a copy)."""
         return self._state.copy()
@@ -301,8 +335,18 @@ class NIAttitudeController:
             "filter_state": self._state.copy(),
             "torque": self._last_torque.copy(),
             "saturated": self._saturated.copy(),
+            "integral": np.array(self.integral_torque),
             "updates": self._updates,
         }
+
+
+def _make_integral(ki, integral_limit, torque_limit, period: float):
+    """The integral term, or None for the paper's law (no ``ki``, or all zero)."""
+    if ki is None or not any(float(k) > 0.0 for k in np.ravel(ki)):
+        return None
+    if integral_limit is None:
+        integral_limit = 0.5 * torque_limit if torque_limit is not None else 1e3
+    return AttitudeIntegral(ki, _as_limit(integral_limit), period)
 
 
 def _as_angles(values, name: str) -> np.ndarray:

@@ -74,6 +74,7 @@ class _Output:
     filter_state: tuple = NAN3
     thrust: float = math.nan
     sent_at: float | None = None
+    integral: tuple = NAN3
 
 
 @dataclass
@@ -479,7 +480,7 @@ class NiMavService:
         message = self.encoder.command(torque, self.encoder.hover, reference, yaw=euler[2])
         return _Output(reference=reference, torque=tuple(torque),
                        filter_state=tuple(self.controller.filter_state), thrust=self.encoder.hover,
-                       sent_at=self._send(message))
+                       sent_at=self._send(message), integral=self.controller.integral_torque)
 
     def _report_refusal(self) -> None:
         """Say once, in words, why the autopilot did not enter a requested mode."""
@@ -516,7 +517,7 @@ class NiMavService:
         message = self.encoder.command(torque, thrust, reference, yaw=euler[2])
         output = _Output(reference=tuple(reference), torque=tuple(torque),
                          filter_state=tuple(self.controller.filter_state), thrust=thrust,
-                         sent_at=self._send(message))
+                         sent_at=self._send(message), integral=self.controller.integral_torque)
         self._last_command = (message, output)
         return output
 
@@ -563,6 +564,9 @@ class NiMavService:
         euler = self.vehicle.attitude.euler
         if not self._law_warm:       # else the standby law was already flying: keep its state
             self.controller.reset()
+        # The integral term starts from 0 N m at every engagement (bumpless): nothing the shadow
+        # law integrated in STANDBY, while the autopilot flew, is carried into the first command.
+        self.controller.reset_integral()
         self.thrust.engage(self.vehicle.position_z)
         self._last_command = None                # nothing of an earlier engagement is held
         self._reference_waits_for_climb = self.thrust.climbing
@@ -719,7 +723,8 @@ class NiMavService:
             attitude=NAN3 if sample is None else sample.euler, reference=output.reference,
             torque=output.torque, filter_state=output.filter_state, thrust=output.thrust,
             period=tick.period, latency=latency, overrun=tick.overrun,
-            boot_ms=math.nan if sample is None else float(sample.boot_ms)))
+            boot_ms=math.nan if sample is None else float(sample.boot_ms),
+            integral=output.integral))
 
     def _watchdog_ping(self, tick: Tick, now: float) -> None:
         """WATCHDOG=1 while the loop meets its deadlines and the attitude is fresh.

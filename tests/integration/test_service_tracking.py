@@ -110,3 +110,34 @@ def test_hover_under_a_torque_step_holds_with_the_ni_dc_offset(tmp_path):
     assert np.max(np.abs(roll[(boot > 9.0) & (boot < 13.0)])) < 1.5 * disturbance / k_dc
     after = roll[(boot > 14.5) & (boot < 15.0)]
     assert np.max(np.abs(after)) < math.radians(1.0), "did not return to level"
+
+
+
+def test_the_integral_term_removes_the_standing_error_of_a_torque_step(tmp_path):
+    """``[controller] ki`` = 0.1 kp: the same kind of roll torque step, and the roll error goes to
+    zero instead of d / (kp - 1/phi). The integral starts from 0 at engagement (bumpless) and is
+    in the CSV (``i_x``), where it ends up balancing the disturbance."""
+    disturbance = 0.1  # N m about roll, from 4 s for 5 s of SITL time
+    kp = DEFAULT.controller.kp
+    config = DEFAULT.with_overrides(controller=replace(DEFAULT.controller,
+                                                       ki=tuple(0.1 * k for k in kp)))
+    with running_sitl(faults=[f"torque_step@4+5={disturbance},0,0"],
+                      truth_log=tmp_path / "truth.npz") as vehicle:
+        flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=40,
+                     until=lambda s: engaged_for(s) > 1.0 and s.vehicle.attitude.boot_ms > 9000)
+    assert flight.report.loop["failsafes"] == 0, flight.service.machine.history
+    columns = read_loop_csv(next(tmp_path.glob("ni-mav-*.csv")))
+    boot = np.asarray(columns["boot_ms"], dtype=float) / 1000.0
+    roll = np.asarray(columns["roll"], dtype=float)
+    active = np.array(columns["state"]) == "ACTIVE"
+    assert active[(boot > 3.5) & (boot < 9.0)].all(), "not flying through the disturbance"
+    first = np.flatnonzero(active)[0]
+    assert columns["i_x"][first] == 0.0                      # bumpless: starts from 0 N m
+    k_dc = kp[0] - 1.0 / DEFAULT.controller.phi[0]
+    held = roll[(boot > 7.5) & (boot < 9.0)]
+    # Without the integral the roll would sit at d / k_dc (3.7 deg); with it, within 0.3 deg.
+    assert abs(math.degrees(np.mean(held))) < 0.3 < math.degrees(disturbance / k_dc)
+    integral = np.asarray(columns["i_x"], dtype=float)[(boot > 7.5) & (boot < 9.0)]
+    assert np.mean(integral) == pytest.approx(-disturbance, rel=0.25)
+    print(f"measured: ki = 0.1 kp, 0.1 N m roll step: mean roll {math.degrees(np.mean(held)):+.3f} deg "
+          f"(without: {math.degrees(disturbance / k_dc):.2f} deg), integral {np.mean(integral):+.3f} N m")

@@ -205,7 +205,8 @@ def test_status_reports_the_last_update():
     for _ in range(3):
         torque = law.update(attitude, reference)
     status = law.status()
-    assert set(status) == {"error", "filter_state", "torque", "saturated", "updates"}
+    assert set(status) == {"error", "filter_state", "torque", "saturated", "integral", "updates"}
+    assert np.all(status["integral"] == 0.0)                    # ki = 0: the paper's law
     np.testing.assert_allclose(status["error"], attitude - reference)
     np.testing.assert_array_equal(status["torque"], torque)
     np.testing.assert_array_equal(status["filter_state"], law.filter_state)

@@ -59,7 +59,7 @@ def test_loop_csv_columns_and_values(tmp_path):
     assert tuple(header) == CSV_COLUMNS
     for column in ("t", "state", "roll", "pitch", "yaw", "ref_roll", "ref_pitch", "ref_yaw",
                    "torque_x", "torque_y", "torque_z", "v_x", "v_y", "v_z", "thrust", "period",
-                   "latency", "overrun", "boot_ms"):
+                   "latency", "overrun", "boot_ms", "i_x", "i_y", "i_z"):
         assert column in header
     data = read_loop_csv(tmp_path / "loop.csv")
     assert data["state"] == ["ACTIVE", "STANDBY"]
