@@ -18,6 +18,8 @@ writes every number as JSON.
            overruns, ATTITUDE-to-command latency, the service's CPU share, ATTITUDE rate.
   sim      steps per second and real-time factor of the plants at a 1 kHz physics step, and of
            the closed loop.
+  fuzz     hostile datagrams injected between the SITL and the service over real UDP: what the
+           service counted, crashes, bad commands on the wire, tracking during the attack.
 """
 
 CONTROL_HELP = """\
@@ -62,6 +64,21 @@ examples:
   ni-mav bench timing --profile --rates 0        # the profile alone
 """
 
+FUZZ_HELP = """\
+Put a UDP man-in-the-middle between ni-mav-sitl and `ni-mav run` (separate processes, free
+loopback ports). It relays both directions and injects hostile datagrams built from the real
+traffic: bit flips, truncation, duplicates, reordered ATTITUDE, MAVLink 1 re-framing, valid-CRC
+ATTITUDE with NaN/inf/huge angles or absurd time_boot_ms from the autopilot's ids, commands for
+other systems, a bogus "signed" flag, random bytes, and another system's ATTITUDE from a third
+port. The service flies the config's step script meanwhile. It checks every command the service
+sends (finite, in range), and reports the service's own counters, whether it survived, and the
+tracking error. Exit 1 on a crash or a bad command.
+
+examples:
+  ni-mav bench fuzz --datagrams 100000 --rate 2000 --json fuzz.json
+  ni-mav bench fuzz --datagrams 10000
+"""
+
 SIM_HELP = """\
 Steps per second and real-time factor of each plant at the same 1 kHz physics step (hover
 command held), and of the closed loop (the NI law + the built-in plant through the harness).
@@ -77,10 +94,11 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks: control quality, timing, sim speed",
                                    description=HELP,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim}")
+    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz}")
     _add_control(kinds)
     _add_timing(kinds)
     _add_sim(kinds)
+    _add_fuzz(kinds)
     parser.set_defaults(handler=run, parser=parser)
 
 
@@ -291,6 +309,32 @@ def _run_timing(args) -> int:
     return timing.main(config_path, rates, args.seconds, args.json, args.keep_logs,
                        machine_info(), profile=profile, sitl_pacing=args.sitl_pacing,
                        loads=loads, realtime=args.realtime)
+
+
+# --------------------------------------------------------------------------------------- fuzz
+def _add_fuzz(kinds) -> None:
+    p = kinds.add_parser("fuzz", help="hostile traffic on the real link: survival and counters",
+                         description=FUZZ_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--datagrams", type=int, default=100_000,
+                   help="hostile datagrams to send (default 100000)")
+    p.add_argument("--rate", type=float, default=2000.0, help="hostile datagrams a second "
+                   "(default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--config", metavar="FILE", help="service config (default: installed)")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    p.set_defaults(bench_handler=_run_fuzz)
+
+
+def _run_fuzz(args) -> int:
+    from ni_mav.bench import fuzz
+
+    if args.datagrams < 1 or not 1.0 <= args.rate <= 20000.0:
+        print("ni-mav bench fuzz: --datagrams must be positive and --rate in 1..20000 /s",
+              file=sys.stderr)
+        return 2
+    config_path, _ = _default_paths(args.config, None)
+    return fuzz.main(config_path, args.datagrams, args.rate, args.seed, args.json)
 
 
 # ---------------------------------------------------------------------------------------- sim

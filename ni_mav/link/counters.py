@@ -38,6 +38,12 @@ class LinkCounters:
     unsigned_rejected : int
         Messages refused by MAVLink 2 signing (unsigned when signing is required, or a bad
         signature).
+    out_of_order : int
+        ATTITUDE samples no newer than the one in hand (``time_boot_ms`` equal or earlier, by
+        less than a reboot's jump): duplicated or reordered datagrams, ignored.
+    time_jumps : int
+        ATTITUDE samples whose ``time_boot_ms`` jumped more than 1 s off the timeline and that
+        the next sample did not confirm (a stray or spoofed packet), ignored.
     """
 
     received: int = 0
@@ -50,6 +56,8 @@ class LinkCounters:
     sent: int = 0
     send_failed: int = 0
     unsigned_rejected: int = 0
+    out_of_order: int = 0
+    time_jumps: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a plain dict (for logs, STATUS and the exit report)."""

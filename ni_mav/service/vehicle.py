@@ -22,7 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.service.engage import MAV_CMD_DO_SET_MODE
 from ni_mav.service.parameters import ParameterCache
-from ni_mav.service.safety import angles_valid, rebooted
+from ni_mav.service.safety import REBOOT_JUMP_MS, angles_valid, rebooted
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +106,9 @@ class VehicleView:
         self.attitude: AttitudeSample | None = None
         self.attitude_count = 0
         self.reboot_pending = False
+        #: A sample whose ``time_boot_ms`` jumped off the current timeline, kept until the next
+        #: one confirms the new timeline (:meth:`_on_attitude`).
+        self._jumped: AttitudeSample | None = None
         self.position_z: float | None = None
         self.position_arrival: float | None = None
         self.acks: dict[int, Ack] = {}
@@ -168,17 +171,46 @@ class VehicleView:
         self.flight_sw_version = int(message.flight_sw_version)
 
     def _on_attitude(self, message, arrival: float) -> None:
+        """A new sample, unless it is unusable, not newer than the one in hand, or off the
+        timeline until confirmed.
+
+        - A duplicated or reordered datagram (UDP does both) is not newer than the sample in hand:
+          it is not a sample, so the law must not run on it, nor step its filter by a spacing of
+          zero or less (``out_of_order``).
+        - A ``time_boot_ms`` more than :data:`~ni_mav.service.safety.REBOOT_JUMP_MS` away from the
+          timeline, backwards (a reboot) or forwards (after an outage), is believed only when the
+          next sample continues from it. One stray packet, for example a spoofed one with a time
+          hours ahead, would otherwise make every real sample after it look like a reboot
+          (``time_jumps``). A real reboot is thus detected one sample later.
+        """
         roll, pitch, yaw = message.roll, message.pitch, message.yaw
         if not angles_valid(roll, pitch, yaw):
             self.counters.dropped += 1
             return
-        boot_ms = int(message.time_boot_ms)
-        if self.attitude is not None and rebooted(self.attitude.boot_ms, boot_ms):
-            log.warning("autopilot boot time went back from %d ms to %d ms: it rebooted",
-                        self.attitude.boot_ms, boot_ms)
-            self.reboot_pending = True
-        self.attitude = AttitudeSample((float(roll), float(pitch), float(yaw)), boot_ms, arrival)
+        sample = AttitudeSample((float(roll), float(pitch), float(yaw)), int(message.time_boot_ms),
+                                arrival)
+        last = self.attitude
+        if last is not None:
+            step = sample.boot_ms - last.boot_ms
+            if -REBOOT_JUMP_MS <= step <= 0:
+                self.counters.out_of_order += 1
+                return
+            if abs(step) > REBOOT_JUMP_MS and not self._confirms_jump(sample):
+                self._jumped = sample
+                self.counters.time_jumps += 1
+                return
+            if rebooted(last.boot_ms, sample.boot_ms):
+                log.warning("autopilot boot time went back from %d ms to %d ms: it rebooted",
+                            last.boot_ms, sample.boot_ms)
+                self.reboot_pending = True
+        self._jumped = None
+        self.attitude = sample
         self.attitude_count += 1
+
+    def _confirms_jump(self, sample: AttitudeSample) -> bool:
+        """Whether ``sample`` continues the timeline of the sample that jumped before it."""
+        jumped = self._jumped
+        return jumped is not None and 0 < sample.boot_ms - jumped.boot_ms <= REBOOT_JUMP_MS
 
     def _on_local_position_ned(self, message, arrival: float) -> None:
         self.position_z = float(message.z)  # position only: the altitude hold is velocity-free

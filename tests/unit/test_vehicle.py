@@ -108,3 +108,51 @@ def test_refusal_text_names_the_parameter_to_set():
     assert "No manual control stick input" in text and "set COM_RCL_EXCEPT = 4" in text
     rejected = ModeRefusal(PX4_OFFBOARD, PX4_HOLD, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, 1.0)
     assert 'mode = "rates"' in refusal_text(px4, rejected, 4)
+
+
+def attitude(boot_ms: int, roll: float = 0.0):
+    return MAV.attitude_encode(boot_ms, roll, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_duplicated_or_reordered_attitude_is_not_a_new_sample(vehicle):
+    for boot_ms in (1000, 1004, 1008):
+        vehicle.on_message(attitude(boot_ms), 0.0)
+    assert vehicle.attitude_count == 3
+    vehicle.on_message(attitude(1008, roll=0.5), 0.0)      # the same datagram twice
+    vehicle.on_message(attitude(1004, roll=0.5), 0.0)      # an older one, late
+    assert vehicle.attitude_count == 3 and vehicle.attitude.boot_ms == 1008
+    assert vehicle.attitude.euler[0] == 0.0
+    assert vehicle.counters.out_of_order == 2
+    vehicle.on_message(attitude(1012), 0.0)
+    assert vehicle.attitude_count == 4
+
+
+def test_a_jump_back_of_more_than_a_second_is_a_reboot_not_a_reordering(vehicle):
+    vehicle.on_message(attitude(50_000), 0.0)
+    vehicle.on_message(attitude(200), 0.0)
+    assert not vehicle.reboot_pending                 # one sample: not confirmed yet
+    vehicle.on_message(attitude(204), 0.0)
+    assert vehicle.reboot_pending and vehicle.attitude.boot_ms == 204
+    assert vehicle.counters.out_of_order == 0 and vehicle.counters.time_jumps == 1
+
+
+def test_one_stray_sample_far_off_the_timeline_is_ignored(vehicle):
+    """A single valid-CRC ATTITUDE with a time hours ahead (a spoofed or corrupted packet) would
+    make every real sample after it look like a reboot; unconfirmed, it is set aside."""
+    for boot_ms in (5000, 5004):
+        vehicle.on_message(attitude(boot_ms), 0.0)
+    vehicle.on_message(attitude(2**32 - 1, roll=0.9), 0.0)
+    vehicle.on_message(attitude(5008), 0.0)
+    vehicle.on_message(attitude(0, roll=0.9), 0.0)
+    vehicle.on_message(attitude(5012), 0.0)
+    assert not vehicle.reboot_pending
+    assert vehicle.attitude.boot_ms == 5012 and vehicle.attitude_count == 4
+    assert vehicle.counters.time_jumps == 2
+
+
+def test_a_forward_jump_after_an_outage_is_believed_once_confirmed(vehicle):
+    vehicle.on_message(attitude(5000), 0.0)
+    vehicle.on_message(attitude(9000), 0.0)          # 4 s later: a link outage
+    assert vehicle.attitude.boot_ms == 5000
+    vehicle.on_message(attitude(9004), 0.0)
+    assert vehicle.attitude.boot_ms == 9004 and not vehicle.reboot_pending
