@@ -250,7 +250,7 @@ class SampledLoop:
 
 def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
                  delay_samples: int = 1, extra_latency_s: float = 0.0,
-                 discretisation: str = "zoh", ki=None) -> SampledLoop:
+                 discretisation: str = "zoh", ki=None, torque_scale: float = 1.0) -> SampledLoop:
     """Build the sampled NI loop of ``m`` axes.
 
     Parameters
@@ -280,6 +280,9 @@ def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: f
     ki : array_like, shape (m,), optional
         Integral gain per axis [N m/(rad s)] (:mod:`ni_mav.control.integral`); None or zeros:
         the paper's law.
+    torque_scale : float
+        The torque the vehicle produces per unit commanded (1: the model is right); the gain
+        margin and the uncertainty box vary it (:mod:`ni_mav.analysis.robustness`).
 
     Returns
     -------
@@ -293,6 +296,7 @@ def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: f
     delay = delay_samples * period + extra_latency_s
     whole, fraction = split_delay(delay, period)
     a_c, b_c = plant_matrices(_vector(inertia, m), motor_time_constant)
+    b_c = b_c * float(torque_scale)
     # Over one period the plant sees u_{k-n-1} for the first `fraction` s, then u_{k-n}.
     a_rest, b_rest = _zoh(a_c, b_c, period - fraction)
     _, b_first = _zoh(a_c, b_c, fraction)

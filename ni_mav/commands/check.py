@@ -40,6 +40,15 @@ reference steps overshoot a lot (about 50% for the defaults). Filtering the refe
 z/(s + z) cancels that zero (defaults: 0.5% overshoot, 0.49 s); a linear ramp only reduces it.
 Large steps are shaped by the torque clip instead.
 
+Robustness (informative: the service refuses only a nominally unstable loop), per loop on the
+same sampled model: the gain margins (factors on the torque the vehicle really produces per unit
+commanded), the phase margin at crossover, the delay margin (extra latency at which the loop
+goes unstable), and the spectral radius over a box of inertia x0.5..x2, motor lag x1..x2, extra
+latency 0..40 ms and torque scale x0.7..x1.4 (3 points per range, corners included).
+
+With [controller] ki > 0 (integral action, beyond the paper) conditions 1-3 are the NI part's and
+condition 4 includes the integrator.
+
 exit status: 0 certified, 1 a condition fails (the message names axis, values and condition),
 2 config error.
 """
@@ -56,18 +65,22 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from ni_mav.analysis.robustness import UncertaintyBox, robustness
+
     config = load_config(args.config, certify=False)
     report = certify(config)
+    margins = robustness(config)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(json.dumps({**report.to_dict(), "robustness": [m.to_dict() for m in margins]},
+                         indent=2))
     else:
-        print(render(report))
+        print(render(report, margins, UncertaintyBox()))
     return 0 if report.certified else 1
 
 
 # ----------------------------------------------------------------------------------- rendering
-def render(report: CertificateReport) -> str:
-    """The human-readable certificate."""
+def render(report: CertificateReport, margins=(), box=None) -> str:
+    """The human-readable certificate (and the robustness block, when ``margins`` are given)."""
     lines = [f"ni-mav check: {report.source}",
              f"  model: {report.rate_hz:g} Hz loop, {report.discretisation} filter, "
              f"{report.delay_samples} sample computation delay, motor lag "
@@ -79,12 +92,42 @@ def render(report: CertificateReport) -> str:
     for loop in report.loops:
         if "+" in loop.name:
             lines += [""] + _loop_lines(loop, report, f"coupled loop {loop.name} (full Gamma)")
+    if margins:
+        lines += [""] + _robustness_lines(margins, box)
     lines.append("")
     lines += [f"  WARN {warning}" for warning in report.warnings]
     lines += [f"  FAIL {failure}" for failure in report.failures]
     verdict = "CERTIFIED" if report.certified else "NOT CERTIFIED"
     lines.append(f"verdict: {verdict} (gamma = {_num(report.gamma, 5)})")
     return "\n".join(lines)
+
+
+def _robustness_lines(margins, box) -> list[str]:
+    import math
+
+    lines = ["robustness (informative; the service refuses only a nominally unstable loop):"]
+    span = (f"inertia x{box.inertia_scale[0]:g}..{box.inertia_scale[1]:g}, motor lag "
+            f"x{box.motor_lag_scale[0]:g}..{box.motor_lag_scale[1]:g}, latency "
+            f"+{1000 * box.extra_latency_s[0]:g}..{1000 * box.extra_latency_s[1]:g} ms, torque "
+            f"x{box.torque_scale[0]:g}..{box.torque_scale[1]:g}")
+    for m in margins:
+        if m.box_points == 0:
+            lines.append(f"  {m.loop}: nominally unstable, no margins")
+            continue
+        up = "> 100x" if m.gain_margin_up is None else \
+            f"x{m.gain_margin_up:.2f} ({20 * math.log10(m.gain_margin_up):+.1f} dB)"
+        down = "< 1/100" if m.gain_margin_down is None else f"x{m.gain_margin_down:.2f}"
+        phase = "-" if m.phase_margin_deg is None else \
+            f"{m.phase_margin_deg:.1f} deg at {m.crossover_rad_s:.1f} rad/s"
+        delay = "> 200 ms" if m.delay_margin_s is None else f"{1000 * m.delay_margin_s:.1f} ms"
+        worst = m.box_worst_point
+        lines.append(f"  {m.loop}: gain margin up {up}, down {down}; phase margin {phase}; "
+                     f"delay margin {delay}")
+        lines.append(f"    box ({span}): {m.box_stable}/{m.box_points} points stable; worst max "
+                     f"|z| = {m.box_worst_radius:.4f} at inertia x{worst['inertia_scale']:g}, lag "
+                     f"x{worst['motor_lag_scale']:g}, +{1000 * worst['extra_latency_s']:g} ms, "
+                     f"torque x{worst['torque_scale']:g}")
+    return lines
 
 
 def _mark(ok: bool) -> str:

@@ -32,7 +32,8 @@ def test_default_config_is_certified():
     assert "verdict: CERTIFIED" in out
     for text in ("DC-gain condition", "SNI, continuous", "SNI, sampled", "sampled closed loop stable",
                  "roll:", "pitch:", "yaw:", "poles, continuous", "poles, sampled", "2% settling",
-                 "clipped at", "+10 ms latency"):
+                 "clipped at", "+10 ms latency", "robustness (informative", "gain margin up",
+                 "phase margin", "delay margin", "points stable; worst max |z|"):
         assert text in out, text
     assert "FAIL" not in out
 
@@ -77,6 +78,11 @@ def test_json_report(tmp_path):
     pole = report["loops"][0]["sampled_poles"][0]
     assert len(pole) == 2 and all(isinstance(part, float) for part in pole)
     assert report["axes"][0]["step_clipped"]["settling_time"] > 0
+    margins = {m["loop"]: m for m in report["robustness"]}
+    assert set(margins) == {"roll", "pitch", "yaw"}
+    for key in ("gain_margin_up", "phase_margin_deg", "delay_margin_s", "box_stable",
+                "box_worst_radius", "box_worst_point"):
+        assert margins["roll"][key] is not None, key
 
 
 def test_json_report_of_failing_gains(tmp_path):
