@@ -95,7 +95,7 @@ def bench_scenarios() -> list[BenchScenario]:
     for noise_deg in (0.1, 0.5):
         sweep(f"noise-{noise_deg:g}deg", "noise", f"roll step, attitude noise {noise_deg:g} deg",
               sensors={"attitude_noise": (math.radians(noise_deg),) * 3})
-    for latency_ms in (10, 20, 40):
+    for latency_ms in (10, 20, 30, 40):
         sweep(f"latency-{latency_ms}ms", "latency", f"roll step, attitude latency {latency_ms} ms",
               sensors={"attitude_latency": latency_ms / 1000.0})
     for rate in (100, 250, 500):
@@ -105,6 +105,16 @@ def bench_scenarios() -> list[BenchScenario]:
               plant={"inertia_scale": scale})
     sweep("motor-lag-x2", "model", "roll step, plant motor time constant x2",
           plant={"motor_lag_scale": 2.0})
+    for scale in (0.7, 1.4):
+        sweep(f"torque-scale-x{scale:g}", "model",
+              f"roll step, the vehicle makes x{scale:g} the torque per unit commanded",
+              torque_scale=scale)
+    # 10 ms is the SITL config's own attitude latency: worst-box adds 20 ms to it.
+    sweep("worst-box", "model", "roll step; inertia x0.5, motor lag x2, +20 ms latency, 0.5 deg "
+          "noise together", plant={"inertia_scale": 0.5, "motor_lag_scale": 2.0},
+          sensors={"attitude_latency": 0.030, "attitude_noise": (math.radians(0.5),) * 3})
+    cases.append(BenchScenario("cg-offset", "model", "hold level; constant 0.14 N m roll torque "
+                               "from hover (1 cm CG offset on the 1.4 kg F450)", _cg_offset()))
     from sitl.vehicle.sensors import DEFAULT_GYRO_NOISE
 
     sweep("gyro-noise-sih", "gyro", "roll step, gyro noise at PX4 SIH levels (0.14/0.07/0.03 rad/s)",
@@ -114,6 +124,17 @@ def bench_scenarios() -> list[BenchScenario]:
     sweep("gyro-dead", "gyro", "roll step, dead gyro (reads 0 from the start)",
           sensors={"gyro_fault": "dead"})
     return cases
+
+
+def _cg_offset():
+    """A constant 0.14 N m roll torque from the start: m g x 1 cm on the 1.4 kg F450."""
+    from sitl.harness.scenarios import Hold, Scenario
+    from sitl.vehicle.faults import FaultEvent
+
+    return Scenario("cg-offset", "hold level; constant 0.14 N m roll torque from hover", 4.0,
+                    Hold(), axis=0, kind="disturbance", event_time=0.0,
+                    faults=(FaultEvent(at=0.0, kind="torque_step", duration=0.0,
+                                       value=(0.14, 0.0, 0.0)),))
 
 
 def select_scenarios(names=None, quick: bool = False) -> list[BenchScenario]:
@@ -279,7 +300,8 @@ def physics_key(controller: str, case: BenchScenario, sensors, default_rate_hz: 
     if controller in GYRO_FREE:
         effective = replace(effective, gyro_noise=0.0, gyro_bias=(0.0, 0.0, 0.0), gyro_fault="none")
     return (controller, s.reference, s.duration, s.axis, s.kind, s.event_time, s.initial_euler,
-            s.faults, s.plant_overrides, float(s.rate_hz or default_rate_hz), effective)
+            s.faults, s.plant_overrides, float(s.rate_hz or default_rate_hz), effective,
+            s.torque_scale)
 
 
 def plan_jobs(controllers, cases, settings: BenchSettings, keep_curves: bool = False) -> list[Job]:

@@ -632,6 +632,9 @@ class _ClosedLoop:
         return self._mix(controls, k, out)
 
     def _mix(self, controls: np.ndarray, k, out) -> np.ndarray:
+        scale = self.scenario.torque_scale
+        if scale != 1.0:             # the vehicle's torque per unit differs from the model's
+            controls = np.append(np.clip(controls[:3] * scale, -1.0, 1.0), controls[3:])
         motors = self.airframe.allocate_normalised(controls)
         if k is not None:
             requested = self.effectiveness @ controls[:3]

@@ -104,6 +104,10 @@ class Scenario:
         Keyword arguments of :func:`sitl.vehicle.plants.make_plant` (see :data:`PLANT_OVERRIDES`).
     rate_hz : float or None
         Controller rate for this scenario [Hz]; ``None`` keeps the service config's rate.
+    torque_scale : float
+        The torque the vehicle produces per unit of normalised command, relative to the
+        airframe's model (1: the model is right; 1.4: 40 % more, e.g. a mixer normalisation or
+        propeller the model does not know), applied before the allocation.
     """
 
     name: str
@@ -118,6 +122,7 @@ class Scenario:
     sensor_overrides: tuple[tuple[str, object], ...] = field(default=())
     plant_overrides: tuple[tuple[str, object], ...] = field(default=())
     rate_hz: float | None = None
+    torque_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -128,6 +133,9 @@ class Scenario:
         if not (self.duration > self.event_time >= 0.0):
             raise ValueError(f"scenario {self.name!r}: need duration > event_time >= 0 "
                              f"(got {self.duration}, {self.event_time})")
+        if not (math.isfinite(self.torque_scale) and self.torque_scale > 0):
+            raise ValueError(f"scenario {self.name!r}: torque_scale must be positive, "
+                             f"got {self.torque_scale}")
         if self.rate_hz is not None and not self.rate_hz > 0:
             raise ValueError(f"scenario {self.name!r}: rate_hz must be positive, "
                              f"got {self.rate_hz}")

@@ -100,3 +100,19 @@ def test_build_plant_composes_scenario_scales_with_the_sitl_config():
     settings = replace(sitl_config.plant, inertia_scale=1.5)
     plant = control.build_plant("builtin", config.airframe, settings, scenario)
     assert plant.inertia_scale == pytest.approx(3.0)
+
+
+def test_the_new_robustness_cases_exist_and_differ_in_their_physics():
+    from ni_mav.bench.control import bench_scenarios, physics_key
+    from sitl.vehicle.sensors import SensorConfig
+
+    cases = {case.name: case for case in bench_scenarios()}
+    for name in ("cg-offset", "latency-30ms", "torque-scale-x0.7", "torque-scale-x1.4", "worst-box"):
+        assert name in cases, name
+    keys = {name: physics_key("ni", cases[name], SensorConfig(), 250.0)
+            for name in ("roll-step", "torque-scale-x0.7", "torque-scale-x1.4")}
+    assert len(set(keys.values())) == 3          # torque scale is physics: never deduplicated
+    assert cases["cg-offset"].scenario.faults[0].value == (0.14, 0.0, 0.0)
+    worst = cases["worst-box"].scenario
+    assert worst.plant == {"inertia_scale": 0.5, "motor_lag_scale": 2.0}
+    assert worst.sensors["attitude_latency"] == 0.030
