@@ -211,6 +211,10 @@ class LogConfig:
     directory: Path | None = None
     tlog: bool = True
     csv: bool = True
+    #: A record file that grows past this many MB goes on in a new part (0: no limit).
+    max_file_mb: float = 0.0
+    #: At most this many ``ni-mav-*`` files of each kind in the directory, oldest deleted (0: all).
+    keep_files: int = 0
 
 
 @dataclass(frozen=True)
@@ -529,7 +533,9 @@ def _parse_engage(table: Table) -> EngageConfig:
 def _parse_log(table: Table, path: Path) -> LogConfig:
     directory = table.string("dir", "")
     log_config = LogConfig(directory=_resolve(path, directory) if directory else None,
-                           tlog=table.boolean("tlog", True), csv=table.boolean("csv", True))
+                           tlog=table.boolean("tlog", True), csv=table.boolean("csv", True),
+                           max_file_mb=table.number("max_file_mb", 0.0, low=0.0, high=1e6),
+                           keep_files=table.integer("keep_files", 0, low=0, high=100_000))
     table.finish()
     return log_config
 

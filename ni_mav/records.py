@@ -26,7 +26,7 @@ import logging
 import math
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -216,23 +216,41 @@ def read_loop_csv(path: str | Path) -> dict[str, list]:
 
 @dataclass
 class Records:
-    """The open record files of one run (either may be None)."""
+    """The open record files of one run (either may be None).
+
+    With ``max_file_bytes`` a file that grows past it is closed at the next flush and the run
+    goes on in a new part, ``STEM-001.tlog``, ``STEM-002.tlog``... (each CSV part with its own
+    header, each tlog part readable on its own). With ``keep_files`` the directory keeps at most
+    that many ``ni-mav-*`` record files of each kind, the oldest deleted first (never the ones
+    being written): a long flight, or a service restarted for days, cannot fill the disk.
+    """
 
     tlog: TlogWriter | None = None
     csv: LoopCsvWriter | None = None
     _last_flush: float = -math.inf
+    directory: Path | None = None
+    stem: str = ""
+    max_file_bytes: int = 0
+    keep_files: int = 0
+    _parts: dict = field(default_factory=lambda: {".tlog": 0, ".csv": 0})
+    _written: list = field(default_factory=list)
 
     @classmethod
     def open(cls, directory: str | Path | None, tlog: bool = True, loop_csv: bool = True,
-             stem: str | None = None) -> "Records":
+             stem: str | None = None, max_file_bytes: int = 0, keep_files: int = 0) -> "Records":
         """Open ``DIR/STEM.tlog`` and ``DIR/STEM.csv`` (``STEM`` = ``ni-mav-YYYYmmdd-HHMMSS``)."""
         if directory is None:
             return cls()
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         stem = stem or time.strftime("ni-mav-%Y%m%d-%H%M%S")
-        return cls(tlog=TlogWriter(directory / f"{stem}.tlog") if tlog else None,
-                   csv=LoopCsvWriter(directory / f"{stem}.csv") if loop_csv else None)
+        records = cls(tlog=TlogWriter(directory / f"{stem}.tlog") if tlog else None,
+                      csv=LoopCsvWriter(directory / f"{stem}.csv") if loop_csv else None,
+                      directory=directory, stem=stem, max_file_bytes=int(max_file_bytes),
+                      keep_files=int(keep_files))
+        records._written = records.paths()
+        records._prune()
+        return records
 
     def record_packet(self, packet: bytes) -> None:
         """Tlog hook for :class:`ni_mav.link.MavlinkConnection`."""
@@ -253,7 +271,49 @@ class Records:
         for writer in (self.tlog, self.csv):
             if writer is not None:
                 writer.flush()
+        if self.max_file_bytes > 0:
+            self._rotate_full_files()
         return True
+
+    def _rotate_full_files(self) -> None:
+        """Start the next part of every file that grew past :attr:`max_file_bytes`."""
+        full = [w for w in (self.tlog, self.csv)
+                if w is not None and w.failure is None and not w._file.closed
+                and w._file.tell() >= self.max_file_bytes]
+        if not full:
+            return
+        for writer in full:
+            suffix = writer.path.suffix
+            self._parts[suffix] += 1
+            path = self.directory / f"{self.stem}-{self._parts[suffix]:03d}{suffix}"
+            writer.close()
+            successor = type(writer)(path)
+            successor.lost = writer.lost
+            if suffix == ".tlog":
+                successor.packets, self.tlog = writer.packets, successor
+            else:
+                successor.rows, self.csv = writer.rows, successor
+            self._written.append(path)
+            log.info("records: %s reached %.1f MB; continuing in %s", writer.path.name,
+                     self.max_file_bytes / 1e6, path.name)
+        self._prune()
+
+    def _prune(self) -> None:
+        """Delete the oldest ``ni-mav-*`` records beyond :attr:`keep_files` per kind."""
+        if self.keep_files <= 0 or self.directory is None:
+            return
+        current = set(self.paths())
+        for suffix in (".tlog", ".csv"):
+            files = sorted(self.directory.glob(f"ni-mav-*{suffix}"), key=lambda p: p.stat().st_mtime)
+            for old in files[:max(0, len(files) - self.keep_files)]:
+                if old not in current:
+                    old.unlink(missing_ok=True)
+                    log.info("records: deleted %s (keeping the newest %d)", old.name,
+                             self.keep_files)
+
+    def written(self) -> list[Path]:
+        """Every record file this run wrote, parts included, in order (some may be pruned)."""
+        return list(self._written)
 
     def lost(self) -> dict:
         """What could not be written: ``{"tlog_packets": n, "csv_rows": n}`` (0 when fine)."""

@@ -122,7 +122,9 @@ class NiMavService:
         self.t0 = self.clock()
         self.duration = duration
         directory = log_dir if log_dir is not None else config.log.directory
-        self.records = Records.open(directory, config.log.tlog, config.log.csv)
+        self.records = Records.open(directory, config.log.tlog, config.log.csv,
+                                    max_file_bytes=int(config.log.max_file_mb * 1e6),
+                                    keep_files=config.log.keep_files)
         self.link = MavlinkConnection.from_config(
             config.link, connect, accept_upstream=config.reference.mode == "mavlink",
             recorder=self.records.record_packet if self.records.tlog else None)
@@ -224,9 +226,9 @@ class NiMavService:
         """Counters and history so far."""
         self.counters.substituted = self.encoder.substituted
         return ServiceReport(link=self.link.counters.as_dict(), loop=asdict(self.counters),
-                             transitions=list(self.machine.history), records=self.records.paths(),
-                             attitude_rate_hz=self.attitude_rate_hz, stop_reason=self.stop_reason,
-                             records_lost=self.records.lost())
+                             transitions=list(self.machine.history),
+                             records=self.records.written(), attitude_rate_hz=self.attitude_rate_hz,
+                             stop_reason=self.stop_reason, records_lost=self.records.lost())
 
     async def _wait_for_stop(self) -> None:
         try:

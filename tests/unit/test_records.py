@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -160,3 +161,69 @@ def test_records_that_write_fine_lose_nothing(tmp_path):
         records.record_packet(bytes(40))
     records.close()
     assert records.lost() == {"tlog_packets": 0, "csv_rows": 0}
+
+
+# ------------------------------------------------------------------ size cap and rotation
+def _fill(records: Records, ticks: int) -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    for k in range(ticks):
+        records.record_row(_row(k))
+        records.record_packet(mav.attitude_encode(k, 0.1, 0.0, 0.0, 0, 0, 0).pack(mav))
+        records.flush_due(k * 0.004)
+
+
+def test_files_past_the_size_cap_go_on_in_parts_and_nothing_is_lost(tmp_path):
+    records = Records.open(tmp_path, stem="ni-mav-run", max_file_bytes=20_000)
+    _fill(records, 2000)
+    records.close()
+    tlogs = [p for p in records.written() if p.suffix == ".tlog"]
+    csvs = [p for p in records.written() if p.suffix == ".csv"]
+    assert set(tlogs) == set(tmp_path.glob("ni-mav-run*.tlog"))
+    assert set(csvs) == set(tmp_path.glob("ni-mav-run*.csv"))
+    assert len(tlogs) >= 3 and len(csvs) >= 3            # ~72 kB of tlog, ~160 kB of CSV
+    assert [p.name for p in tlogs[:3]] == ["ni-mav-run.tlog", "ni-mav-run-001.tlog",
+                                           "ni-mav-run-002.tlog"]
+    assert all(p.stat().st_size < 20_000 + 1_000 for p in tlogs[:-1])
+    times = []
+    for part in tlogs:                      # every part is a tlog on its own
+        log = mavutil.mavlink_connection(str(part))
+        while (message := log.recv_match(type="ATTITUDE")) is not None:
+            times.append(message.time_boot_ms)
+    assert times == list(range(2000))
+    rows = [b for part in csvs for b in read_loop_csv(part)["boot_ms"]]
+    assert rows == [float(k) for k in range(2000)]
+
+
+def test_keep_files_deletes_the_oldest_records_but_never_the_current_ones(tmp_path):
+    import os
+    import time as clock
+
+    for k in range(4):                      # four older runs
+        for suffix in (".tlog", ".csv"):
+            old = tmp_path / f"ni-mav-2026010{k}-000000{suffix}"
+            old.write_text("x")
+            os.utime(old, (clock.time() - 1000 + k, clock.time() - 1000 + k))
+    records = Records.open(tmp_path, stem="ni-mav-run", keep_files=3)
+    _fill(records, 10)
+    records.close()
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["ni-mav-20260102-000000.csv", "ni-mav-20260102-000000.tlog",
+                     "ni-mav-20260103-000000.csv", "ni-mav-20260103-000000.tlog",
+                     "ni-mav-run.csv", "ni-mav-run.tlog"]
+
+
+def test_the_log_size_keys_are_read_and_checked(tmp_path):
+    from ni_mav.config import default_config_path, load_config
+    from ni_mav.errors import ConfigError
+
+    text = default_config_path().read_text().replace(
+        'file = "airframes/', f'file = "{default_config_path().parent}/airframes/')
+    good = tmp_path / "good.toml"
+    good.write_text(text.replace("max_file_mb = 0 ", "max_file_mb = 50 ")
+                    .replace("keep_files = 0 ", "keep_files = 20 "))
+    log = load_config(good, certify=False).log
+    assert log.max_file_mb == 50.0 and log.keep_files == 20
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("max_file_mb = 0 ", "max_file_mb = -1 "))
+    with pytest.raises(ConfigError, match=r"log\.max_file_mb = -1"):
+        load_config(bad, certify=False)
