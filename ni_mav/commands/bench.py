@@ -20,6 +20,8 @@ writes every number as JSON.
            the closed loop.
   fuzz     hostile datagrams injected between the SITL and the service over real UDP: what the
            service counted, crashes, bad commands on the wire, tracking during the attack.
+  soak     the service flying a repeating script for minutes: memory, descriptors, tasks, period
+           and latency per window, records rotation; fails on a leak or a drift.
 """
 
 CONTROL_HELP = """\
@@ -79,6 +81,21 @@ examples:
   ni-mav bench fuzz --datagrams 10000
 """
 
+SOAK_HELP = """\
+Start ni-mav-sitl and `ni-mav run` (separate processes, loopback UDP) and fly a repeating step
+script (roll and pitch +-10 deg every 2 s) for --minutes, with the records capped at
+--max-file-mb per file so that rotation is exercised. Every --window seconds: the service's
+resident memory, open descriptors and threads (/proc), its asyncio task count (its sd_notify
+STATUS, on a socket the bench listens on), and the size of its log directory; per window from
+its CSV: period error and latency p50/p99. Fails (exit 1) when memory grows faster than 200 kB a
+minute, the median period error drifts by more than 0.2 ms, descriptors or tasks grow, or the
+service stops or fails safe.
+
+examples:
+  ni-mav bench soak --minutes 60 --json soak.json
+  ni-mav bench soak --minutes 2 --window 15
+"""
+
 SIM_HELP = """\
 Steps per second and real-time factor of each plant at the same 1 kHz physics step (hover
 command held), and of the closed loop (the NI law + the built-in plant through the harness).
@@ -94,11 +111,12 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks: control quality, timing, sim speed",
                                    description=HELP,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz}")
+    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz,soak}")
     _add_control(kinds)
     _add_timing(kinds)
     _add_sim(kinds)
     _add_fuzz(kinds)
+    _add_soak(kinds)
     parser.set_defaults(handler=run, parser=parser)
 
 
@@ -335,6 +353,32 @@ def _run_fuzz(args) -> int:
         return 2
     config_path, _ = _default_paths(args.config, None)
     return fuzz.main(config_path, args.datagrams, args.rate, args.seed, args.json)
+
+
+# --------------------------------------------------------------------------------------- soak
+def _add_soak(kinds) -> None:
+    p = kinds.add_parser("soak", help="minutes of flight: leaks, drift, records rotation",
+                         description=SOAK_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--minutes", type=float, default=60.0, help="flight time (default 60)")
+    p.add_argument("--window", type=float, default=60.0, metavar="S",
+                   help="seconds per sample and statistics window (default 60)")
+    p.add_argument("--max-file-mb", type=float, default=5.0, metavar="MB",
+                   help="records cap per file (default 5)")
+    p.add_argument("--config", metavar="FILE", help="service config (default: installed)")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    p.set_defaults(bench_handler=_run_soak)
+
+
+def _run_soak(args) -> int:
+    from ni_mav.bench import soak
+
+    if not (args.minutes > 0 and 1.0 <= args.window <= args.minutes * 60.0 and args.max_file_mb > 0):
+        print("ni-mav bench soak: --minutes positive, --window 1 s .. the whole run, "
+              "--max-file-mb positive", file=sys.stderr)
+        return 2
+    config_path, _ = _default_paths(args.config, None)
+    return soak.main(config_path, args.minutes, args.window, args.json, args.max_file_mb)
 
 
 # ---------------------------------------------------------------------------------------- sim

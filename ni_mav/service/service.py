@@ -751,10 +751,18 @@ class NiMavService:
         return (f"{self.state.value} ({self._mode_name()}); ATTITUDE {rate} Hz; rx={c.received} "
                 f"tx={c.sent} bad={c.bad_crc} foreign={c.foreign} dropped={c.dropped} "
                 f"unsigned={c.unsigned_rejected}; overruns={self.counters.overruns} "
-                f"failsafes={self.counters.failsafes}")
+                f"failsafes={self.counters.failsafes}; tasks={_task_count()}")
 
     def _announce(self, transition: Transition) -> None:
         self.notifier.status(f"{transition.new.value}: {transition.reason}")
+
+
+def _task_count() -> int | str:
+    """asyncio tasks alive (what a soak watches for leaks); "?" outside a running loop."""
+    try:
+        return len(asyncio.all_tasks())
+    except RuntimeError:
+        return "?"
 
 
 def _freeze_start_up_heap() -> None:

@@ -41,7 +41,7 @@ def test_auto_gets_fifo_with_reset_on_fork_and_locks_memory():
     assert sched.calls == [(FakeSched.SCHED_FIFO | FakeSched.SCHED_RESET_ON_FORK, 60)]
     assert (result.policy, result.priority, result.memory_locked) == ("SCHED_FIFO", 60, True)
     assert result.said == ["real-time scheduling: SCHED_FIFO priority 60",
-                           "memory locked (mlockall): no page faults in the loop"]
+                           "memory locked (mlockall, as pages are touched): no page faults in the loop"]
 
 
 def test_auto_says_plainly_when_not_permitted_and_runs_on(caplog):
@@ -84,3 +84,12 @@ def test_the_config_keys(tmp_path):
     assert caught.value.key == "loop.realtime" and caught.value.value == "always"
     assert load_config(source).loop.realtime == "auto"
     assert load_config(source).loop.realtime_priority == 50
+
+
+def test_memory_is_locked_on_fault_so_untouched_reservations_stay_unbacked():
+    from ni_mav.service.realtime import MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT
+
+    flags = []
+    result = apply_realtime("auto", 50, sched=FakeSched(permitted=True),
+                            mlockall=lambda f: flags.append(f) or 0)
+    assert flags == [MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT] and result.memory_locked

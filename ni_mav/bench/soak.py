@@ -1,0 +1,273 @@
+"""``ni-mav bench soak``: the service flying for minutes against the SITL, watched for leaks and drift.
+
+``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP. The service flies a
+repeating step script (roll and pitch +-10 deg, a step every 2 s, written into a copy of the
+config), with a size cap on its records (``[log] max_file_mb``) so that the run also exercises
+the rotation. Every ``window_s`` the bench samples the service process from ``/proc``: resident
+memory (``VmRSS``), open file descriptors, threads; its asyncio task count from the ``tasks=``
+field of its sd_notify STATUS line (the bench listens on ``$NOTIFY_SOCKET``); and the size of its
+log directory. At the end it reads the loop CSV parts and gives, per window, the period error and
+the ATTITUDE-to-command latency (p50 / p99).
+
+It fails (exit 1) when
+
+* resident memory grows faster than :data:`MAX_RSS_SLOPE_KB_PER_MIN` (least-squares slope over
+  the windows after the first, which holds the start-up),
+* the median period error of the last window exceeds the first's by more than
+  :data:`MAX_PERIOD_DRIFT_S`,
+* the file descriptors or asyncio tasks at the end exceed those after the first window, or
+* the service stopped before the end or exited non-zero.
+
+Failsafes are reported with their reasons but do not fail the soak: on a shared machine a stale
+attitude under load is the safety net working, not a leak.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: Largest growth of resident memory accepted [kB per minute].
+MAX_RSS_SLOPE_KB_PER_MIN = 200.0
+#: Largest rise of the median period error from the first window to the last [s].
+MAX_PERIOD_DRIFT_S = 0.0002
+#: Steps of the repeating script: one every this many seconds [s].
+STEP_EVERY_S = 2.0
+_TASKS = re.compile(r"tasks=(\d+)")
+
+
+def soak_config(source: Path, minutes: float, target: Path, max_file_mb: float) -> Path:
+    """A copy of ``source`` flying the repeating step script for ``minutes``, records capped."""
+    from ni_mav.bench.timing import rate_config
+
+    rate_config(source, _rate_of(source), target)
+    text = target.read_text()
+    text = re.sub(r'(?m)^(\s*mode\s*=\s*)"fixed"', r'\1"script"', text, count=1)
+    text = re.sub(r"(?m)^(\s*max_file_mb\s*=\s*)[0-9.]+", rf"\g<1>{max_file_mb:g}", text, count=1)
+    steps = []
+    angles = ((10.0, 0.0), (0.0, 10.0), (-10.0, 0.0), (0.0, -10.0))
+    for k in range(int(minutes * 60.0 / STEP_EVERY_S) + 1):
+        roll, pitch = angles[k % len(angles)]
+        steps.append(f"[[reference.script]]\nat_s = {1.0 + k * STEP_EVERY_S:g}\n"
+                     f"roll_deg = {roll:g}\npitch_deg = {pitch:g}\nyaw_deg = 0.0\n")
+    target.write_text(text + "\n" + "\n".join(steps))
+    return target
+
+
+def _rate_of(source: Path) -> float:
+    match = re.search(r"(?m)^\s*rate_hz\s*=\s*([0-9.]+)", source.read_text())
+    return float(match.group(1)) if match else 250.0
+
+
+def proc_sample(pid: int) -> dict | None:
+    """Resident memory [kB], open descriptors and threads of a process (None when gone)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+        fds = len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        return None
+    fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+    return {"rss_kb": int(fields["VmRSS"].split()[0]), "fds": fds,
+            "threads": int(fields["Threads"].strip())}
+
+
+def directory_bytes(directory: Path) -> int:
+    return sum(p.stat().st_size for p in directory.glob("*") if p.is_file())
+
+
+class StatusListener:
+    """Receives the service's sd_notify datagrams; keeps the latest ``tasks=`` it reported."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = str(path)
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.path)
+        self.sock.setblocking(False)
+        self.tasks: int | None = None
+        self.ready = False
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data = self.sock.recv(65536).decode(errors="replace")
+            except BlockingIOError:
+                return
+            self.ready = self.ready or "READY=1" in data
+            match = _TASKS.search(data)
+            if match:
+                self.tasks = int(match.group(1))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
+             max_file_mb: float = 1.0, progress=None) -> dict:
+    """Fly for ``minutes`` and sample every ``window_s`` (module docstring); the results."""
+    from ni_mav.bench.timing import _Lines
+    from sitl.testing import running_sitl
+
+    config = soak_config(config_path, minutes, workdir / "ni-mav-soak.toml", max_file_mb)
+    log_dir = workdir / "logs"
+    listener = StatusListener(workdir / "notify.sock")
+    samples, started = [], None
+    with running_sitl(truth_log=False) as vehicle:
+        command = [sys.executable, "-m", "ni_mav", "run", str(config), "--connect",
+                   vehicle.companion_url, "--log-dir", str(log_dir),
+                   "--duration", f"{minutes * 60 + 120:g}"]
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "NOTIFY_SOCKET": listener.path}
+        service = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   text=True, bufsize=1, env=env)
+        output = _Lines(service)
+        try:
+            active = output.wait_for(re.compile(r"-> ACTIVE"), 60.0, service)
+            started = time.monotonic()
+            windows = max(1, int(round(minutes * 60.0 / window_s)))
+            for k in range(1, windows + 1):
+                while time.monotonic() < started + k * window_s and service.poll() is None:
+                    listener.poll()
+                    time.sleep(0.2)
+                listener.poll()
+                sample = proc_sample(service.pid)
+                if sample is None:
+                    break
+                samples.append({"t_s": time.monotonic() - started, **sample,
+                                "tasks": listener.tasks, "records_bytes": directory_bytes(log_dir)})
+                if progress is not None:
+                    progress(k, windows, samples[-1])
+            alive = service.poll() is None
+        finally:
+            if service.poll() is None:
+                service.send_signal(signal.SIGTERM)
+            try:
+                service.wait(30)
+            except subprocess.TimeoutExpired:
+                service.kill()
+            output.thread.join(5.0)
+            listener.close()
+    loop = window_statistics(log_dir, window_s, _rate_of(config))
+    result = {"minutes": minutes, "window_s": window_s, "reached_active": active,
+              "alive_at_end": alive, "exit_code": service.returncode, "samples": samples,
+              "windows": loop, "record_files": len(list(log_dir.glob("*"))),
+              "failsafes": sum("-> FAILSAFE" in line for line in output.lines),
+              "transitions": [line for line in output.lines if " -> " in line and line[:2].isdigit()],
+              "output_tail": output.lines[-10:]}
+    result["verdict"] = verdict(result)
+    return result
+
+
+def window_statistics(log_dir: Path, window_s: float, rate_hz: float) -> list[dict]:
+    """Per window of ACTIVE time: period error and latency p50 / p99 [s], from every CSV part."""
+    from ni_mav.records import read_loop_csv
+
+    t, period, latency = [], [], []
+    for part in sorted(log_dir.glob("*.csv"), key=lambda p: p.stat().st_mtime):
+        columns = read_loop_csv(part)
+        active = np.array([s == "ACTIVE" for s in columns["state"]], dtype=bool)
+        t += list(np.asarray(columns["t"])[active])
+        period += list(np.asarray(columns["period"])[active])
+        latency += list(np.asarray(columns["latency"])[active])
+    if not t:
+        return []
+    t, period, latency = np.array(t), np.array(period), np.array(latency)
+    order = np.argsort(t)
+    t, period, latency = t[order], period[order], latency[order]
+    error = np.abs(period - 1.0 / rate_hz)
+    out = []
+    for start in np.arange(t[0], t[-1], window_s):
+        rows = (t >= start) & (t < start + window_s)
+        if np.count_nonzero(rows) < 10:
+            continue
+        lat = latency[rows][np.isfinite(latency[rows])]
+        out.append({"from_s": float(start - t[0]), "ticks": int(np.count_nonzero(rows)),
+                    "period_error_p50": float(np.percentile(error[rows], 50)),
+                    "period_error_p99": float(np.percentile(error[rows], 99)),
+                    "latency_p50": float(np.percentile(lat, 50)) if lat.size else math.nan,
+                    "latency_p99": float(np.percentile(lat, 99)) if lat.size else math.nan})
+    return out
+
+
+def verdict(result: dict) -> dict:
+    """The pass/fail checks of the module docstring, each with its measured value."""
+    samples, windows = result["samples"], result["windows"]
+    checks = {"flew to the end": bool(result["reached_active"] and result["alive_at_end"]
+                                      and result["exit_code"] == 0)}
+    later = samples[1:] if len(samples) > 2 else samples
+    slope = math.nan
+    if len(later) >= 2:
+        minutes = np.array([s["t_s"] for s in later]) / 60.0
+        slope = float(np.polyfit(minutes, [s["rss_kb"] for s in later], 1)[0])
+    checks["rss slope [kB/min]"] = (slope, not slope > MAX_RSS_SLOPE_KB_PER_MIN)
+    drift = windows[-1]["period_error_p50"] - windows[0]["period_error_p50"] if windows else math.nan
+    checks["period p50 drift [s]"] = (drift, not drift > MAX_PERIOD_DRIFT_S)
+    if samples:
+        first, last = samples[0], samples[-1]
+        checks["fds first -> last"] = (f"{first['fds']} -> {last['fds']}", last["fds"] <= first["fds"])
+        tasks_ok = first["tasks"] is None or last["tasks"] is None or last["tasks"] <= first["tasks"]
+        checks["asyncio tasks first -> last"] = (f"{first['tasks']} -> {last['tasks']}", tasks_ok)
+    passed = all(v if isinstance(v, bool) else v[1] for v in checks.values())
+    return {"passed": passed, "checks": {k: (v if isinstance(v, bool) else list(v))
+                                         for k, v in checks.items()}}
+
+
+def soak_table(result: dict) -> str:
+    """Per-window samples and loop statistics as Markdown, then the checks."""
+    lines = ["| window end [s] | RSS [MB] | fds | threads | asyncio tasks | records [MB] | "
+             "period err p50 / p99 [µs] | latency p50 / p99 [ms] |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for k, sample in enumerate(result["samples"]):
+        loop = result["windows"][k] if k < len(result["windows"]) else None
+        period = "-" if loop is None else \
+            f"{1e6 * loop['period_error_p50']:.0f} / {1e6 * loop['period_error_p99']:.0f}"
+        latency = "-" if loop is None else \
+            f"{1e3 * loop['latency_p50']:.2f} / {1e3 * loop['latency_p99']:.2f}"
+        lines.append(f"| {sample['t_s']:.0f} | {sample['rss_kb'] / 1024:.1f} | {sample['fds']} | "
+                     f"{sample['threads']} | {sample['tasks'] if sample['tasks'] is not None else '?'} | "
+                     f"{sample['records_bytes'] / 1e6:.2f} | {period} | {latency} |")
+    lines += ["", "| check | measured | pass |", "| --- | --- | --- |"]
+    for name, value in result["verdict"]["checks"].items():
+        measured, ok = ("-", value) if isinstance(value, bool) else value
+        if isinstance(measured, float):
+            measured = f"{measured:.3g}"
+        lines.append(f"| {name} | {measured} | {'yes' if ok else 'NO'} |")
+    return "\n".join(lines)
+
+
+def main(config_path: str, minutes: float, window_s: float, json_path, max_file_mb: float) -> int:
+    """``ni-mav bench soak``: run, print the tables, write JSON; exit 1 when a check fails."""
+    from ni_mav.bench.table import ProgressBar, write_json
+
+    windows = max(1, int(round(minutes * 60.0 / window_s)))
+    bar = ProgressBar(windows, "bench soak")
+
+    def progress(k, total, sample):
+        bar.advance(1, note=f"{k}/{total}: RSS {sample['rss_kb'] / 1024:.1f} MB, "
+                            f"{sample['fds']} fds")
+
+    with tempfile.TemporaryDirectory(prefix="ni-mav-bench-soak-") as tmp:
+        result = run_soak(Path(config_path), minutes, window_s, Path(tmp), max_file_mb, progress)
+    bar.close()
+    print(f"# ni-mav bench soak ({minutes:g} min, a sample every {window_s:g} s, records capped at "
+          f"{max_file_mb:g} MB per file: {result['record_files']} files)\n")
+    print(soak_table(result))
+    print(f"\nfailsafes: {result['failsafes']}" + "".join(
+        f"\n  {line}" for line in result["transitions"] if "FAILSAFE" in line))
+    if not result["reached_active"]:
+        print("\nthe service never reached ACTIVE; its output:\n  " + "\n  ".join(result["output_tail"]))
+    if json_path:
+        print(f"json: {write_json(json_path, result)}", file=sys.stderr)
+    return 0 if result["verdict"]["passed"] else 1
+
+
+__all__ = ["MAX_PERIOD_DRIFT_S", "MAX_RSS_SLOPE_KB_PER_MIN", "directory_bytes", "main",
+           "proc_sample", "run_soak", "soak_config", "soak_table", "verdict", "window_statistics"]
