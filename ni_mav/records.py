@@ -91,6 +91,10 @@ class TlogWriter:
             return
         self._unflushed = 0
 
+    def size(self) -> int:
+        """Bytes written so far (buffered ones included; 0 once closed)."""
+        return 0 if self._file.closed else self._file.tell()
+
     def close(self) -> None:
         """Flush and close."""
         if self.failure is None and not self._file.closed:
@@ -197,6 +201,10 @@ class LoopCsvWriter:
             _say_write_failure(self.path, exc, "rows")
             _close_quietly(self._file)
 
+    def size(self) -> int:
+        """Bytes written so far (rows pending a flush not included; 0 once closed)."""
+        return 0 if self._file.closed else self._file.tell()
+
     def close(self) -> None:
         """Write what is pending and close."""
         self.flush()
@@ -278,8 +286,7 @@ class Records:
     def _rotate_full_files(self) -> None:
         """Start the next part of every file that grew past :attr:`max_file_bytes`."""
         full = [w for w in (self.tlog, self.csv)
-                if w is not None and w.failure is None and not w._file.closed
-                and w._file.tell() >= self.max_file_bytes]
+                if w is not None and w.failure is None and w.size() >= self.max_file_bytes]
         if not full:
             return
         for writer in full:
@@ -287,7 +294,12 @@ class Records:
             self._parts[suffix] += 1
             path = self.directory / f"{self.stem}-{self._parts[suffix]:03d}{suffix}"
             writer.close()
-            successor = type(writer)(path)
+            try:
+                successor = type(writer)(path)
+            except OSError as exc:       # the disk is full: fly on, count what is not written
+                writer.failure = exc
+                _say_write_failure(path, exc, "packets" if suffix == ".tlog" else "rows")
+                continue
             successor.lost = writer.lost
             if suffix == ".tlog":
                 successor.packets, self.tlog = writer.packets, successor

@@ -227,3 +227,14 @@ def test_the_log_size_keys_are_read_and_checked(tmp_path):
     bad.write_text(text.replace("max_file_mb = 0 ", "max_file_mb = -1 "))
     with pytest.raises(ConfigError, match=r"log\.max_file_mb = -1"):
         load_config(bad, certify=False)
+
+
+def test_a_part_that_cannot_be_opened_is_counted_not_raised(tmp_path, caplog):
+    records = Records.open(tmp_path, stem="ni-mav-run", max_file_bytes=5_000)
+    (tmp_path / "ni-mav-run-001.tlog").mkdir()     # the next tlog part cannot be created
+    with caplog.at_level("ERROR"):
+        _fill(records, 400)
+    records.close()
+    assert records.lost()["tlog_packets"] > 0 and records.lost()["csv_rows"] == 0
+    assert any("cannot write" in r.getMessage() and "ni-mav-run-001.tlog" in r.getMessage()
+               for r in caplog.records)
