@@ -36,7 +36,6 @@ import os
 import random
 import re
 import select
-import signal
 import socket
 import struct
 import subprocess
@@ -276,7 +275,7 @@ def run_fuzz(config_path: Path, datagrams: int, rate: float, seed: int, workdir:
              progress=None) -> dict:
     """Fly the service against the SITL through :class:`LinkFuzzer` until ``datagrams`` hostile
     datagrams were sent; returns the results (module docstring)."""
-    from ni_mav.bench.timing import _Lines, rate_config
+    from ni_mav.bench.timing import _Lines, rate_config, stop_process
     from sitl.testing import free_udp_port, running_sitl
 
     config = rate_config(config_path, 250.0, workdir / "ni-mav-fuzz.toml")
@@ -306,12 +305,7 @@ def run_fuzz(config_path: Path, datagrams: int, rate: float, seed: int, workdir:
             alive = service.poll() is None
             time.sleep(0.5)
         finally:
-            if service.poll() is None:
-                service.send_signal(signal.SIGTERM)
-            try:
-                service.wait(20)
-            except subprocess.TimeoutExpired:
-                service.kill()
+            stop_process(service, timeout=20.0)
             output.thread.join(5.0)
             fuzzer.stop()
     csv_path = next(iter(sorted(log_dir.glob("*.csv"))), None)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -114,7 +113,7 @@ class StatusListener:
 def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
              max_file_mb: float = 1.0, progress=None) -> dict:
     """Fly for ``minutes`` and sample every ``window_s`` (module docstring); the results."""
-    from ni_mav.bench.timing import _Lines
+    from ni_mav.bench.timing import _Lines, stop_process
     from sitl.testing import running_sitl
 
     config = soak_config(config_path, minutes, workdir / "ni-mav-soak.toml", max_file_mb)
@@ -147,12 +146,7 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
                     progress(k, windows, samples[-1])
             alive = service.poll() is None
         finally:
-            if service.poll() is None:
-                service.send_signal(signal.SIGTERM)
-            try:
-                service.wait(30)
-            except subprocess.TimeoutExpired:
-                service.kill()
+            stop_process(service, timeout=30.0)
             output.thread.join(5.0)
             listener.close()
     loop = window_statistics(log_dir, window_s, _rate_of(config))

@@ -165,7 +165,7 @@ def measure_rate(config_path: Path, rate_hz: float, seconds: float, workdir: Pat
             with cpu_hogs(load):
                 window = _cpu_window(service.pid, vehicle.process.pid, seconds)
         finally:
-            _stop(service)
+            stop_process(service)
             output.thread.join(5.0)
     csv_path = next(iter(sorted(log_dir.glob("*.csv"))), None)
     result = {"rate_hz": rate_hz, "seconds": seconds, "reached_active": active,
@@ -194,11 +194,12 @@ def _cpu_window(service_pid: int, sitl_pid: int, seconds: float) -> dict:
             "sitl_cpu_share": share(sitl0, sitl1)}
 
 
-def _stop(process: subprocess.Popen) -> None:
+def stop_process(process: subprocess.Popen, timeout: float = 15.0) -> None:
+    """SIGTERM (the service's orderly hand-back), then SIGKILL after ``timeout`` [s]."""
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
         try:
-            process.wait(15.0)
+            process.wait(timeout)
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(5.0)
@@ -343,4 +344,4 @@ def main(config_path: str, rates, seconds: float, json_path, keep_logs, machine:
 
 __all__ = ["cpu_hogs", "loop_statistics", "main", "make_realtime", "measure_rate",
            "process_cpu_seconds", "rate_config", "records_flush_cost", "scheduling_policy",
-           "timing_table"]
+           "stop_process", "timing_table"]
