@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ni_mav.control.integral import AttitudeIntegral
 from ni_mav.control.angles import (PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body,
                                    wrap_pi_scalar)
+from ni_mav.control.integral import AttitudeIntegral
 
 DISCRETISATIONS = ("zoh", "tustin")
 #: Sample spacings whose filter coefficients are kept (ATTITUDE's time_boot_ms is whole ms, so a
@@ -316,7 +316,6 @@ class NIAttitudeController:
             if len(self._matrix_filters) < COEFFICIENT_CACHE_SIZE:
                 self._matrix_filters[dt] = cached
         return cached
-
 
     @property
     def integral_torque(self) -> tuple[float, float, float]:
