@@ -43,7 +43,8 @@ STALL_AT_S, STALL_S = 8.0, 2.0
 START_TIMEOUT_S = 40.0
 #: A periodic STATUS line: state, mode, ATTITUDE rate and the link and loop counters.
 STATUS_LINE = re.compile(r"^(?P<state>[A-Z]+) \(.*\); ATTITUDE (?P<rate>\d+|\?) Hz; "
-                         r"rx=(?P<rx>\d+) tx=(?P<tx>\d+) .*overruns=\d+ failsafes=(?P<failsafes>\d+)$")
+                         r"rx=(?P<rx>\d+) tx=(?P<tx>\d+) .*overruns=\d+ failsafes=(?P<failsafes>\d+); "
+                         r"tasks=(?P<tasks>\d+)$")
 
 
 @dataclass(frozen=True)

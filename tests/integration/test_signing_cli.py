@@ -83,7 +83,9 @@ def signed_config(tmp_path: Path, key_path: Path) -> Path:
 
 class AttitudeSpoofer:
     """Sends unsigned ATTITUDE claiming to be the autopilot (1/1), rolled SPOOFED_ROLL_RAD, at
-    50 Hz to a UDP port: what anyone on an unsigned link could do."""
+    50 Hz to a UDP port: what anyone on an unsigned link could do. They go in back-to-back pairs
+    on a timeline of their own: the service believes a jump of ``time_boot_ms`` only when the
+    next sample continues it, and an attacker who knows that sends the continuation too."""
 
     def __init__(self, port: int) -> None:
         self.port = port
@@ -100,10 +102,12 @@ class AttitudeSpoofer:
     def _send(self) -> None:
         boot_ms = 0
         while not self._stop.wait(0.02):
-            boot_ms += 20
-            packet = self.mav.attitude_encode(boot_ms, SPOOFED_ROLL_RAD, 0.0, 0.0, 0.0, 0.0, 0.0)
-            self.sock.sendto(packet.pack(self.mav), ("127.0.0.1", self.port))
-            self.sent += 1
+            for _ in range(2):
+                boot_ms += 10
+                packet = self.mav.attitude_encode(boot_ms, SPOOFED_ROLL_RAD, 0.0, 0.0, 0.0, 0.0,
+                                                  0.0)
+                self.sock.sendto(packet.pack(self.mav), ("127.0.0.1", self.port))
+                self.sent += 1
 
     def __exit__(self, *exc) -> None:
         self._stop.set()

@@ -183,8 +183,10 @@ def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
 
 
 def test_px4_altitude_mode_holds_a_heavier_vehicle_within_half_a_metre(tmp_path):
-    change = heavier_vehicle_height_change(tmp_path, steps_config("altitude"))
-    print(f"measured: PX4, 8 % heavier vehicle, 20 s of +-10 deg steps, thrust altitude: "
+    # 12 s: the closed altitude loop settles in a few seconds (measured 4-9 cm over 20 s), and
+    # the bound is absolute; the open-loop test above keeps its 20 s.
+    change = heavier_vehicle_height_change(tmp_path, steps_config("altitude"), seconds=12.0)
+    print(f"measured: PX4, 8 % heavier vehicle, 12 s of +-10 deg steps, thrust altitude: "
           f"height change {change:.3f} m")
     assert change < 0.5
 
@@ -209,8 +211,8 @@ def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
 def test_ardupilot_climb_rate_semantics_hover_holds_within_half_a_metre(tmp_path):
     """ArduCopter's default (GUID_OPTIONS 0): ``hover`` sends 0.5, "hold altitude", and
     ArduCopter's own altitude loop holds it whatever the mass."""
-    change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS),
+    change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS), seconds=12.0,
                                            autopilot="ardupilot")
-    print(f"measured: ArduCopter (GUID_OPTIONS 0), 8 % heavier vehicle, 20 s of +-10 deg steps, "
+    print(f"measured: ArduCopter (GUID_OPTIONS 0), 8 % heavier vehicle, 12 s of +-10 deg steps, "
           f"thrust hover (0.5, hold): height change {change:.3f} m")
     assert change < 0.5
