@@ -55,6 +55,8 @@ KINDS = ("bitflip", "truncate", "duplicate", "reorder", "mavlink1", "absurd", "t
 #: The service's ACTIVE line (its transitions are printed by ``ni-mav run``).
 _ACTIVE = re.compile(r"-> ACTIVE")
 ATTITUDE_CRC_EXTRA = mavlink.MAVLink_attitude_message.crc_extra
+#: ATTITUDE's whole payload [bytes]: time_boot_ms and six floats.
+ATTITUDE_PAYLOAD_LENGTH = 28
 
 
 def command_problems(message) -> list[str]:
@@ -77,11 +79,12 @@ def command_problems(message) -> list[str]:
     return problems
 
 
-def attitude_mavlink1(message, system: int, component: int, seq: int) -> bytes:
-    """An ATTITUDE framed as MAVLink 1, with its CRC (MAVLink's serialisation: the whole 28-byte
-    payload, where MAVLink 2 drops trailing zeros)."""
-    payload = struct.pack("<Iffffff", message.time_boot_ms, message.roll, message.pitch,
-                          message.yaw, message.rollspeed, message.pitchspeed, message.yawspeed)
+def attitude_mavlink1(frame: bytes, system: int, component: int, seq: int) -> bytes:
+    """A MAVLink 2 ATTITUDE frame re-framed as MAVLink 1, with its CRC (MAVLink's serialisation:
+    the whole 28-byte payload, where MAVLink 2 drops trailing zeros). The payload bytes are moved
+    as they are, never decoded."""
+    payload = frame[10:10 + frame[1]]
+    payload = payload + bytes(ATTITUDE_PAYLOAD_LENGTH - len(payload))
     header = struct.pack("<BBBBBB", 0xFE, len(payload), seq & 0xFF, system, component,
                          mavlink.MAVLINK_MSG_ID_ATTITUDE)
     crc = x25crc(header[1:] + payload)
@@ -130,8 +133,7 @@ class HostileTraffic:
         return self.attitudes[max(0, len(self.attitudes) - 1 - self.rng.randint(2, 10))]
 
     def _mavlink1(self) -> bytes:
-        message = mavlink.MAVLink(None).parse_char(self.rng.choice(self.attitudes))
-        return attitude_mavlink1(message, 1, 1, self.rng.randrange(256))
+        return attitude_mavlink1(self.rng.choice(self.attitudes), 1, 1, self.rng.randrange(256))
 
     def _absurd(self) -> bytes:
         bad = self.rng.choice([math.nan, math.inf, -math.inf, 1e30, 4.0, -4.0])

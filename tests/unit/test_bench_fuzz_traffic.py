@@ -43,8 +43,8 @@ def test_absurd_attitudes_pass_the_crc_and_are_refused_by_the_vehicle_view():
 def test_mavlink1_frames_decode_and_signflag_garbage_does_not():
     traffic = _traffic()
     codec = MavCodec(1, 191, LinkCounters())
-    message = mavlink.MAVLink(None).parse_char(traffic.make("duplicate"))
-    decoded = codec.decode(attitude_mavlink1(message, 1, 1, 3), whole_packets=True)
+    decoded = codec.decode(attitude_mavlink1(traffic.make("duplicate"), 1, 1, 3),
+                           whole_packets=True)
     assert [m.get_type() for m in decoded] == ["ATTITUDE"] and decoded[0].time_boot_ms == 1076
     assert codec.decode(traffic.make("signflag"), whole_packets=True) == []
 
