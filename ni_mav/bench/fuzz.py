@@ -318,7 +318,7 @@ def run_fuzz(config_path: Path, datagrams: int, rate: float, seed: int, workdir:
             "relayed": dict(fuzzer.relayed), "commands_seen": fuzzer.commands,
             "fuzzer_errors": dict(fuzzer.errors),
             "bad_commands": dict(fuzzer.problems),
-            "service_counters": _counters(output.lines), "transitions": _transitions(output.lines),
+            "service_counters": _counters(output.lines), "transitions": output.transitions(),
             "tracking": tracking_error(csv_path) if csv_path else None,
             "output_tail": output.lines[-14:]}
 
@@ -331,10 +331,6 @@ def _counters(lines: list[str]) -> dict:
             if line.startswith(head + ": "):
                 found[head] = {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", line)}
     return found
-
-
-def _transitions(lines: list[str]) -> list[str]:
-    return [line for line in lines if " -> " in line and line[:2].isdigit()]
 
 
 def tracking_error(csv_path: Path) -> dict:

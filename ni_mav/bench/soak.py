@@ -154,7 +154,7 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
               "alive_at_end": alive, "exit_code": service.returncode, "samples": samples,
               "windows": loop, "record_files": len(list(log_dir.glob("*"))),
               "failsafes": sum("-> FAILSAFE" in line for line in output.lines),
-              "transitions": [line for line in output.lines if " -> " in line and line[:2].isdigit()],
+              "transitions": output.transitions(),
               "output_tail": output.lines[-10:]}
     result["verdict"] = verdict(result)
     return result

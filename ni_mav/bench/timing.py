@@ -99,6 +99,10 @@ class _Lines:
         for line in process.stdout:
             self.lines.append(line.rstrip("\n"))
 
+    def transitions(self) -> list[str]:
+        """The state transitions ``ni-mav run`` printed (``HH:MM:SS OLD -> NEW: reason``)."""
+        return [line for line in self.lines if " -> " in line and line[:2].isdigit()]
+
     def wait_for(self, pattern: re.Pattern, timeout: float, process) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

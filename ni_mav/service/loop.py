@@ -159,8 +159,6 @@ class SampleClockedTicker:
         self._on_tick: Callable[[Tick], None] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._deadline_handle: asyncio.TimerHandle | None = None
-        self.overruns = 0
-        self.skipped = 0
         self.deadline_ticks = 0
 
     def start(self, on_tick: Callable[[Tick], None]) -> None:
