@@ -9,14 +9,17 @@ field of its sd_notify STATUS line (the bench listens on ``$NOTIFY_SOCKET``); an
 log directory. At the end it reads the loop CSV parts and gives, per window, the period error and
 the ATTITUDE-to-command latency (p50 / p99).
 
-It fails (exit 1) when
+It fails (exit 1) when a resource leaks or the service dies:
 
 * resident memory grows faster than :data:`MAX_RSS_SLOPE_KB_PER_MIN` (least-squares slope over
   the windows after the first, which holds the start-up),
-* the median period error of the last window exceeds the first's by more than
-  :data:`MAX_PERIOD_DRIFT_S`,
 * the file descriptors or asyncio tasks at the end exceed those after the first window, or
 * the service stopped before the end or exited non-zero.
+
+It exits 3 when only the timing drifted: the median period error of the last window exceeds the
+first's by more than :data:`MAX_PERIOD_DRIFT_S`. That is wall-clock timing, so on a shared machine
+it also measures the neighbours' load; on a dedicated companion it is a finding (a growing heap
+slowing the loop, a log device filling up). Exit 3 keeps the two apart.
 
 Failsafes are reported with their reasons but do not fail the soak: on a shared machine a stale
 attitude under load is the safety net working, not a leak.
@@ -42,6 +45,8 @@ MAX_RSS_SLOPE_KB_PER_MIN = 200.0
 MAX_PERIOD_DRIFT_S = 0.0002
 #: Steps of the repeating script: one every this many seconds [s].
 STEP_EVERY_S = 2.0
+#: The one wall-clock check: it alone gives exit 3 rather than 1.
+TIMING_CHECK = "period p50 drift [s]"
 _TASKS = re.compile(r"tasks=(\d+)")
 
 
@@ -203,15 +208,18 @@ def verdict(result: dict) -> dict:
         slope = float(np.polyfit(minutes, [s["rss_kb"] for s in later], 1)[0])
     checks["rss slope [kB/min]"] = (slope, not slope > MAX_RSS_SLOPE_KB_PER_MIN)
     drift = windows[-1]["period_error_p50"] - windows[0]["period_error_p50"] if windows else math.nan
-    checks["period p50 drift [s]"] = (drift, not drift > MAX_PERIOD_DRIFT_S)
+    timing_ok = not drift > MAX_PERIOD_DRIFT_S
+    checks[TIMING_CHECK] = (drift, timing_ok)
     if samples:
         first, last = samples[0], samples[-1]
         checks["fds first -> last"] = (f"{first['fds']} -> {last['fds']}", last["fds"] <= first["fds"])
         tasks_ok = first["tasks"] is None or last["tasks"] is None or last["tasks"] <= first["tasks"]
         checks["asyncio tasks first -> last"] = (f"{first['tasks']} -> {last['tasks']}", tasks_ok)
-    passed = all(v if isinstance(v, bool) else v[1] for v in checks.values())
-    return {"passed": passed, "checks": {k: (v if isinstance(v, bool) else list(v))
-                                         for k, v in checks.items()}}
+    resources_ok = all(v if isinstance(v, bool) else v[1]
+                       for name, v in checks.items() if name != TIMING_CHECK)
+    return {"passed": resources_ok and timing_ok, "resources_passed": resources_ok,
+            "timing_passed": timing_ok,
+            "checks": {k: (v if isinstance(v, bool) else list(v)) for k, v in checks.items()}}
 
 
 def soak_table(result: dict) -> str:
@@ -238,7 +246,11 @@ def soak_table(result: dict) -> str:
 
 
 def main(config_path: str, minutes: float, window_s: float, json_path, max_file_mb: float) -> int:
-    """``ni-mav bench soak``: run, print the tables, write JSON; exit 1 when a check fails."""
+    """``ni-mav bench soak``: run, print the tables, write JSON.
+
+    Returns 0 when every check passed, 1 when a resource leaked or the service died, 3 when only
+    the timing drifted.
+    """
     from ni_mav.bench.table import ProgressBar, write_json
 
     windows = max(1, int(round(minutes * 60.0 / window_s)))
@@ -260,8 +272,15 @@ def main(config_path: str, minutes: float, window_s: float, json_path, max_file_
         print("\nthe service never reached ACTIVE; its output:\n  " + "\n  ".join(result["output_tail"]))
     if json_path:
         print(f"json: {write_json(json_path, result)}", file=sys.stderr)
-    return 0 if result["verdict"]["passed"] else 1
+    verdict_ = result["verdict"]
+    if not verdict_["resources_passed"]:
+        return 1
+    if not verdict_["timing_passed"]:
+        print("\nonly the timing drifted (exit 3): on a shared machine that is also the neighbours' "
+              "load; rerun on an idle or dedicated machine before reading it as a finding")
+        return 3
+    return 0
 
 
-__all__ = ["MAX_PERIOD_DRIFT_S", "MAX_RSS_SLOPE_KB_PER_MIN", "directory_bytes", "main",
+__all__ = ["MAX_PERIOD_DRIFT_S", "MAX_RSS_SLOPE_KB_PER_MIN", "TIMING_CHECK", "directory_bytes", "main",
            "proc_sample", "run_soak", "soak_config", "soak_table", "verdict", "window_statistics"]

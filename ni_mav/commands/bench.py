@@ -87,9 +87,15 @@ script (roll and pitch +-10 deg every 2 s) for --minutes, with the records cappe
 --max-file-mb per file so that rotation is exercised. Every --window seconds: the service's
 resident memory, open descriptors and threads (/proc), its asyncio task count (its sd_notify
 STATUS, on a socket the bench listens on), and the size of its log directory; per window from
-its CSV: period error and latency p50/p99. Fails (exit 1) when memory grows faster than 200 kB a
-minute, the median period error drifts by more than 0.2 ms, descriptors or tasks grow, or the
-service stops or fails safe.
+its CSV: period error and latency p50/p99.
+
+exit status:
+  0  every check passed
+  1  a leak or a death: memory grew faster than 200 kB a minute, descriptors or tasks grew, or
+     the service stopped before the end
+  3  only the timing drifted: the median period error rose by more than 0.2 ms. That is wall-clock
+     timing, so on a shared machine it also measures the neighbours' load.
+Failsafes are listed with their reasons; they do not fail the soak (the safety net working).
 
 examples:
   ni-mav bench soak --minutes 60 --json soak.json
