@@ -7,7 +7,7 @@ into a fresh virtual environment, the ``mkdir``/``cp``/``chown`` of the /etc/ni-
 unprivileged user (the image's ``USER``). A RUN step this file cannot replay fails the test, so a
 changed Dockerfile cannot silently drift from what is tested here.
 
-One install per test session (a module fixture, ~20-60 s: pip may use its cache).
+One install per test session (a module fixture, ~15-40 s: pip may use its cache).
 """
 
 from __future__ import annotations
@@ -177,13 +177,19 @@ def replay_run_step(image: Image, step: str, context: Path) -> None:
 
 
 def install(image: Image, context: Path) -> None:
-    """``python -m venv`` + ``pip install CONTEXT`` (no extras), world-readable (umask 022)."""
+    """``python -m venv`` + ``pip install CONTEXT`` (no extras), world-readable (umask 022).
+
+    ``--no-compile`` is the replay's one liberty: byte-compiling scipy and numpy is 20 of the
+    install's 33 s here and changes nothing the entry point does (without .pyc files Python
+    compiles in memory at import).
+    """
     python = base_interpreter(image.account)
     quiet = dict(capture_output=True, text=True, preexec_fn=lambda: os.umask(0o022))
     made = subprocess.run([python, "-m", "venv", str(image.venv)], timeout=120, **quiet)
     assert made.returncode == 0, made.stderr
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    pip = subprocess.run([str(image.venv / "bin" / "python"), "-m", "pip", "install", str(context)],
+    pip = subprocess.run([str(image.venv / "bin" / "python"), "-m", "pip", "install", "--no-compile",
+                          str(context)],
                          timeout=INSTALL_TIMEOUT_S, env=env, **quiet)
     assert pip.returncode == 0, pip.stdout[-3000:] + pip.stderr[-3000:]
 
