@@ -155,9 +155,11 @@ def height_change_over(flight, truth, seconds: float) -> float:
 OPEN_LOOP_BOUND_M = 4.0
 #: ArduCopter's rate loop reads its gyro through INS_GYRO_FILTER (20 Hz), so its D term dithers
 #: the motors less than PX4's (measured 1.07 m in 20 s; 6.3 m before the SITL had the filter).
-#: Its test flies 10 s (the adoption of MOT_THST_HOVER is the point; 20 s of open-loop drift is
-#: PX4's test).
+#: Both open-loop tests fly 10 s against half the 20 s bound: the adoption of the vehicle's hover
+#: throttle is the point, and 10 s of a wrong one already falls metres.
 ARDUPILOT_OPEN_LOOP_BOUND_M = OPEN_LOOP_BOUND_M
+#: Open-loop flight time of the two hover-throttle tests [s].
+OPEN_LOOP_S = 10.0
 
 
 def heavier_vehicle_height_change(tmp_path, config, seconds: float = 20.0,
@@ -174,12 +176,12 @@ def heavier_vehicle_height_change(tmp_path, config, seconds: float = 20.0,
 
 def test_px4_hover_uses_mpc_thr_hover_of_a_heavier_vehicle(tmp_path, caplog):
     with caplog.at_level("INFO"):
-        change = heavier_vehicle_height_change(tmp_path, steps_config())
+        change = heavier_vehicle_height_change(tmp_path, steps_config(), seconds=OPEN_LOOP_S)
     assert "hover throttle 0.236 from MPC_THR_HOVER (the airframe file predicts 0.218, +8.0 %)" \
         in caplog.text
-    print(f"measured: PX4, 8 % heavier vehicle, 20 s of +-10 deg steps, thrust hover on "
+    print(f"measured: PX4, 8 % heavier vehicle, {OPEN_LOOP_S:g} s of +-10 deg steps, thrust hover on "
           f"MPC_THR_HOVER: height change {change:.2f} m")
-    assert change < OPEN_LOOP_BOUND_M
+    assert change < OPEN_LOOP_BOUND_M / 2                      # open loop: 10 s, half the 20 s bound
 
 
 def test_px4_altitude_mode_holds_a_heavier_vehicle_within_half_a_metre(tmp_path):
@@ -200,7 +202,7 @@ RATES_STEPS = dict(output=replace(DEFAULT.output, mode="rates"),
 
 def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):
     with caplog.at_level("INFO"):
-        change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS), seconds=10.0,
+        change = heavier_vehicle_height_change(tmp_path, steps_config(**RATES_STEPS), seconds=OPEN_LOOP_S,
                                                autopilot="ardupilot", params={"GUID_OPTIONS": 8})
     assert "hover throttle 0.236 from MOT_THST_HOVER" in caplog.text
     print(f"measured: ArduCopter (GUID_OPTIONS 8), 8 % heavier vehicle, 10 s of +-10 deg steps, "
