@@ -17,6 +17,11 @@ whether ``gamma <= GAMMA_DESIGN_LIMIT`` (a warning, not a failure), the continuo
 ``J s^3 + J Gamma phi s^2 + kp s + Gamma (kp phi - 1)``, the sampled poles, damping, and the
 predicted response to a 20 deg step (linear and with the torque clipped), plus an informative
 variant with the default 10 ms sensor latency.
+
+In ``rates`` mode the loop of condition 4 (and of the margins and the step predictions) is the
+one the vehicle really closes: the NI law's torque converted to body rates, through the
+autopilot's linearised rate loop, its mixer normalisation and the motors
+(:mod:`ni_mav.analysis.rate_loop`). Conditions 1-3 are the law's own and do not change.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from ni_mav.analysis.linear import (
     characteristic_polynomial, continuous_closed_loop, dominant_damping, equivalent_s_poles,
     sampled_loop,
 )
+from ni_mav.analysis.rate_loop import RateLoop, default_rate_loop, rates_sampled_loop, substeps
 from ni_mav.analysis.response import StepMetrics, step_response
 from ni_mav.analysis.sni import SNICheck, continuous_sni, discrete_sni
 from ni_mav.control.ni import discretise_filter
@@ -172,6 +178,12 @@ class CertificateReport:
     #: Integral gain per axis [N m/(rad s)] (beyond the paper; zeros: the paper's law).
     ki: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     step_deg: float = STEP_DEG
+    #: "actuator": the torque loop; "rates": the NI law through the autopilot's rate loop.
+    output_mode: str = "actuator"
+    #: The autopilot's rate loop of a "rates" certificate (:class:`RateLoop` as a dict).
+    rate_loop: dict | None = None
+    #: Autopilot ticks per loop period in the rates model (its rate, as modelled, is this x rate_hz).
+    rate_loop_ticks: int = 0
     axes: list[AxisCertificate] = field(default_factory=list)
     loops: list[LoopAnalysis] = field(default_factory=list)
     source: str = ""
@@ -198,21 +210,42 @@ def _jsonable(value):
 
 
 # ---------------------------------------------------------------------------------- entry points
-def certify(config) -> CertificateReport:
-    """Certify the gains of a :class:`ni_mav.config.Config` against its airframe and loop rate."""
+def certify(config, rate_loop: RateLoop | None = None) -> CertificateReport:
+    """Certify the gains of a :class:`ni_mav.config.Config` against its airframe and loop rate.
+
+    The loop certified is the one its ``[output] mode`` closes (:func:`certified_rate_loop`):
+    the torque loop, or in ``rates`` mode the law through ``rate_loop`` (default: the defaults of
+    the config's ``[mavlink] autopilot``, PX4's when that is "auto").
+    """
     controller, airframe = config.controller, config.airframe
+    rate_loop = certified_rate_loop(config, rate_loop)
     return certify_gains(controller.kp, controller.gamma_matrix, controller.phi, config.loop.rate_hz,
                          airframe.inertia, airframe.motor_time_constant,
                          discretisation=controller.discretisation,
                          torque_limit=controller.torque_limit, source=str(config.source),
-                         ki=controller.ki)
+                         ki=controller.ki, rate_loop=rate_loop,
+                         effectiveness=np.diag(airframe.control_effectiveness))
+
+
+def certified_rate_loop(config, rate_loop: RateLoop | None = None) -> RateLoop | None:
+    """The autopilot rate loop a config's certificate goes through (None: the torque loop).
+
+    ``rate_loop`` when given (the vehicle's, or a parameter file's); else, in ``rates`` mode, the
+    defaults of the config's autopilot (PX4's for "auto"); else None.
+    """
+    if rate_loop is not None:
+        return rate_loop
+    if config.output.mode != "rates":
+        return None
+    return default_rate_loop("ardupilot" if config.link.autopilot == "ardupilot" else "px4")
 
 
 def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
                   delay_samples: int = 1, extra_latency_s: float = 0.0, *,
                   discretisation: str = "zoh", torque_limit=None, step_deg: float = STEP_DEG,
                   informative_latency_s: float = SENSOR_LATENCY_S,
-                  source: str = "", ki=None) -> CertificateReport:
+                  source: str = "", ki=None, rate_loop: RateLoop | None = None,
+                  effectiveness=None) -> CertificateReport:
     """Certify raw NI gains (no config file needed; the tuner and the tests use this).
 
     Parameters
@@ -248,6 +281,11 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         Integral gain [N m/(rad s)] (:mod:`ni_mav.control.integral`). The paper's conditions are
         checked on the NI part as before; the integrator enters the sampled closed loop, which
         must then be stable with it.
+    rate_loop : RateLoop, optional
+        Certify the ``rates`` loop through this autopilot rate loop instead of the torque loop.
+    effectiveness : array_like, shape (3,)
+        Body torque per unit normalised torque [N m] (the mixer's diagonal); needed with
+        ``rate_loop``.
 
     Returns
     -------
@@ -267,12 +305,16 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         motor_time_constant=float(motor_time_constant), inertia=inertia_v.tolist(),
         ki=[0.0, 0.0, 0.0] if ki is None else np.broadcast_to(np.asarray(ki, float), (3,)).tolist(),
         step_deg=float(step_deg), source=source)
+    build = _loop_builder(rate_loop, effectiveness, rate_hz)
+    if rate_loop is not None:
+        report.output_mode, report.rate_loop = "rates", _rate_loop_dict(rate_loop)
+        report.rate_loop_ticks = substeps(rate_hz, rate_loop.rate_hz)
     _check_dc_condition(report, kp_v, gamma_m, phi_v, limit)
     _check_definiteness(report, kp_v, gamma_m)
     analysable = report.gamma_positive_definite and np.all(phi_v > 0) and np.all(np.isfinite(phi_v))
     if analysable:
         _check_sni(report, gamma_m, phi_v)
-        _analyse_loops(report, kp_v, gamma_m, phi_v, limit)
+        _analyse_loops(report, build, kp_v, gamma_m, phi_v, limit)
     else:
         report.failures.append("the SNI checks and closed-loop poles need a symmetric positive-"
                                "definite Gamma and phi > 0: not analysed")
@@ -281,6 +323,31 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
                             and report.sni_continuous.passed and report.sni_discrete.passed
                             and report.sampled_stable)
     return report
+
+
+def _rate_loop_dict(rate_loop: RateLoop) -> dict:
+    values = asdict(rate_loop)
+    values["description"] = rate_loop.describe()
+    return values
+
+
+def _loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float):
+    """``build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
+    torque_scale)``: the sampled loop of a group of axes, torque loop or rates loop."""
+    if rate_loop is not None and effectiveness is None:
+        raise ValueError("a rates-mode certificate needs the mixer's effectiveness")
+
+    def build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
+              torque_scale=1.0):
+        if rate_loop is None:
+            return sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, delay_samples, latency,
+                                discretisation, ki=ki, torque_scale=torque_scale)
+        return rates_sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, rate_loop.axis(group),
+                                  np.asarray(effectiveness, float)[group],
+                                  delay_samples=delay_samples, extra_latency_s=latency,
+                                  discretisation=discretisation, ki=ki, torque_scale=torque_scale)
+
+    return build
 
 
 # ------------------------------------------------------------------------------------ conditions
@@ -348,37 +415,42 @@ def _check_sni(report: CertificateReport, gamma_m, phi) -> None:
 
 
 # ----------------------------------------------------------------------------------------- loops
-def _analyse_loops(report: CertificateReport, kp, gamma_m, phi, limit) -> None:
+def _analyse_loops(report: CertificateReport, build, kp, gamma_m, phi, limit) -> None:
     """Per-axis loops when Gamma is diagonal, the coupled 3-axis loop otherwise."""
     diagonal = np.allclose(gamma_m, np.diag(np.diag(gamma_m)), rtol=0, atol=0)
     groups = [[i] for i in range(3)] if diagonal else [[0, 1, 2]]
     for group in groups:
         name = "+".join(AXES[i] for i in group)
         sub_gamma = gamma_m[np.ix_(group, group)]
-        loop = _analyse_loop(report, name, kp[group], sub_gamma, phi[group], group, limit)
+        loop = _analyse_loop(report, build, name, kp[group], sub_gamma, phi[group], group, limit)
         report.loops.append(loop)
     report.sampled_stable = all(loop.sampled_stable for loop in report.loops)
 
 
 def _loop_description(report: CertificateReport, latency: float) -> str:
     extra = f" + {latency * 1000:g} ms latency" if latency > 0 else ""
+    through = ""
+    if report.rate_loop is not None:
+        through = (f", through the {report.rate_loop['flavour']} rate loop at "
+                   f"{report.rate_loop_ticks * report.rate_hz:g} Hz")
     return (f"{report.rate_hz:g} Hz, {report.delay_samples} sample delay{extra}, "
-            f"motor lag {report.motor_time_constant:g} s")
+            f"motor lag {report.motor_time_constant:g} s{through}")
 
 
-def _analyse_loop(report, name, kp, gamma_m, phi, group, limit) -> LoopAnalysis:
+def _analyse_loop(report, build, name, kp, gamma_m, phi, group, limit) -> LoopAnalysis:
     inertia = np.asarray(report.inertia)[group]
     if len(group) == 1:
         continuous = np.roots(characteristic_polynomial(kp[0], gamma_m[0, 0], phi[0], inertia[0]))
     else:
         continuous = np.linalg.eigvals(continuous_closed_loop(kp, gamma_m, phi, inertia))
-    gain_args = (kp, gamma_m if len(group) > 1 else np.diag(gamma_m), phi, report.rate_hz,
-                 inertia, report.motor_time_constant)
+    gain_args = (group, kp, gamma_m if len(group) > 1 else np.diag(gamma_m), phi, inertia,
+                 report.motor_time_constant)
     latency = report.extra_latency_s + report.informative_latency_s
     ki = np.asarray(report.ki, dtype=float)[group]
-    nominal = sampled_loop(*gain_args, report.delay_samples, report.extra_latency_s,
-                           report.discretisation, ki=ki)
-    delayed = sampled_loop(*gain_args, report.delay_samples, latency, report.discretisation, ki=ki)
+    nominal = build(*gain_args, report.delay_samples, report.extra_latency_s,
+                                  report.discretisation, ki)
+    delayed = build(*gain_args, report.delay_samples, latency,
+                                  report.discretisation, ki)
     z = nominal.poles()
     s = equivalent_s_poles(z, nominal.period)
     z_late = delayed.poles()

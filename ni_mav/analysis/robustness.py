@@ -1,4 +1,8 @@
-"""Robustness of the sampled torque loop: gain, phase and delay margins, and an uncertainty box.
+"""Robustness of the sampled loop: gain, phase and delay margins, and an uncertainty box.
+
+The loop is the torque loop, or in ``rates`` mode the NI law through the autopilot's rate loop
+(:mod:`ni_mav.analysis.rate_loop`); there the gain margins vary the torque the vehicle produces
+behind its rate loop, and the phase margin breaks the loop at the NI law's output.
 
 Informative: ``ni-mav check`` prints it and ``--json`` carries it; the service refuses only a
 nominally unstable loop (:mod:`ni_mav.analysis.certificate`). Every figure comes from the same
@@ -27,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ni_mav.analysis.linear import sampled_loop
+from ni_mav.analysis.rate_loop import RateLoop, rates_sampled_loop
 
 AXES = ("roll", "pitch", "yaw")
 #: Delay margin scan: step and end [s].
@@ -77,8 +82,11 @@ class LoopRobustness:
 class _Loop:
     """Builds the sampled loop of one group of axes with the box's variations."""
 
-    def __init__(self, config, group: list[int]) -> None:
+    def __init__(self, config, group: list[int], rate_loop: RateLoop | None = None) -> None:
         controller, airframe = config.controller, config.airframe
+        self.group = group
+        self.rate_loop = None if rate_loop is None else rate_loop.axis(group)
+        self.effectiveness = np.diag(airframe.control_effectiveness)[group]
         gamma = controller.gamma_matrix[np.ix_(group, group)]
         self.args = dict(kp=np.asarray(controller.kp)[group],
                          gamma=gamma if len(group) > 1 else np.diag(gamma),
@@ -92,9 +100,17 @@ class _Loop:
         """Everything the loop depends on (equal keys: equal loops)."""
         return (tuple(np.ravel(self.args["kp"])), tuple(np.ravel(self.args["gamma"])),
                 tuple(np.ravel(self.args["phi"])), self.args["rate_hz"], tuple(self.inertia),
-                self.lag, tuple(self.ki), self.discretisation)
+                self.lag, tuple(self.ki), self.discretisation, self.rate_loop,
+                tuple(self.effectiveness))
 
     def build(self, inertia_scale=1.0, motor_lag_scale=1.0, extra_latency_s=0.0, torque_scale=1.0):
+        if self.rate_loop is not None:
+            return rates_sampled_loop(**self.args, inertia=self.inertia * inertia_scale,
+                                      motor_time_constant=self.lag * motor_lag_scale,
+                                      rate_loop=self.rate_loop, effectiveness=self.effectiveness,
+                                      delay_samples=1, extra_latency_s=extra_latency_s,
+                                      discretisation=self.discretisation, ki=self.ki,
+                                      torque_scale=torque_scale)
         return sampled_loop(**self.args, inertia=self.inertia * inertia_scale,
                             motor_time_constant=self.lag * motor_lag_scale, delay_samples=1,
                             extra_latency_s=extra_latency_s, discretisation=self.discretisation,
@@ -104,14 +120,19 @@ class _Loop:
         return self.build(**variation).spectral_radius() < 1.0
 
 
-def robustness(config, box: UncertaintyBox = UncertaintyBox()) -> list[LoopRobustness]:
-    """Margins and box of every loop of a :class:`ni_mav.config.Config` (module docstring)."""
+def robustness(config, box: UncertaintyBox = UncertaintyBox(),
+               rate_loop: RateLoop | None = None) -> list[LoopRobustness]:
+    """Margins and box of every loop of a :class:`ni_mav.config.Config` (module docstring).
+
+    ``rate_loop``: analyse the ``rates`` loop through this autopilot rate loop
+    (:func:`ni_mav.analysis.certificate.certified_rate_loop`) instead of the torque loop.
+    """
     gamma = config.controller.gamma_matrix
     diagonal = np.allclose(gamma, np.diag(np.diag(gamma)), rtol=0, atol=0)
     groups = [[i] for i in range(3)] if diagonal else [[0, 1, 2]]
     results, done = [], {}
     for group in groups:
-        loop, name = _Loop(config, group), "+".join(AXES[i] for i in group)
+        loop, name = _Loop(config, group, rate_loop), "+".join(AXES[i] for i in group)
         key = loop.key()
         if key in done:                    # roll and pitch of a symmetric frame: one analysis
             results.append(LoopRobustness(**{**done[key].to_dict(), "loop": name}))

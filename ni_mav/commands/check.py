@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from ni_mav.analysis.certificate import (
     GAMMA_DESIGN_LIMIT, AxisCertificate, CertificateReport, LoopAnalysis, certify,
@@ -11,6 +12,7 @@ from ni_mav.analysis.certificate import (
 from ni_mav.analysis.response import StepMetrics
 from ni_mav.analysis.sni import SNICheck
 from ni_mav.config import load_config
+from ni_mav.errors import ConfigError
 
 HELP = f"""\
 Certify the NI gains of a config before anything flies.
@@ -49,6 +51,20 @@ latency 0..40 ms and torque scale x0.7..x1.4 (3 points per range, corners includ
 With [controller] ki > 0 (integral action, beyond the paper) conditions 1-3 are the NI part's and
 condition 4 includes the integrator.
 
+Rates mode ([output] mode = "rates", or --output-mode rates): the service sends body rates
+(NI torque / mixer scale / the rate loop's P) and the autopilot's rate PID closes its own loop
+on its gyro. Condition 4, the step predictions and the robustness are then computed on *that*
+loop: the NI law through the autopilot's linearised rate loop (PX4: K, P, I, D on the
+IMU_DGYRO_CUTOFF-filtered acceleration, FF, IMU_GYRO_CUTOFF, at IMU_GYRO_RATEMAX; ArduCopter:
+input_rate_bf_roll_pitch_yaw's attitude target and ATC_ANG_*_P, ATC_RAT_* P, I, D, FF and its
+FLTT/FLTE/FLTD filters, INS_GYRO_FILTER, at SCHED_LOOP_RATE), the mixer, the motors. Its gains
+are the autopilot's defaults (as the project's SITL emulates them: 250 Hz) for --autopilot
+(default: the config's [mavlink] autopilot, PX4 for "auto"), or those of a parameter file saved
+from the vehicle (--autopilot-params: QGroundControl .params or ArduPilot .parm; what the file
+lacks takes the autopilot's default, and the report says which). With [output] mode = "auto"
+the torque loop is certified and a summary of the rates loop on both autopilots' defaults
+follows (the service picks rates on PX4 v1.14+ and ArduPilot).
+
 exit status: 0 certified, 1 a condition fails (the message names axis, values and condition),
 2 config error.
 """
@@ -61,6 +77,14 @@ def add_parser(subparsers) -> None:
     parser.add_argument("config", help="service config TOML, e.g. configs/ni-f450.toml")
     parser.add_argument("--json", action="store_true",
                         help="print the full report as JSON (complex poles as [re, im] pairs)")
+    parser.add_argument("--output-mode", choices=("actuator", "rates"),
+                        help="certify this loop instead of the config's [output] mode")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
+                        help="rates mode: whose default rate loop (default: the config's "
+                             "[mavlink] autopilot, PX4 for auto)")
+    parser.add_argument("--autopilot-params", metavar="FILE",
+                        help="rates mode: the rate loop of a parameter file saved from the vehicle "
+                             "(QGC .params or ArduPilot .parm); implies --output-mode rates")
     parser.set_defaults(handler=run)
 
 
@@ -68,23 +92,62 @@ def run(args) -> int:
     from ni_mav.analysis.robustness import UncertaintyBox, robustness
 
     config = load_config(args.config, certify=False)
-    report = certify(config)
-    margins = robustness(config)
+    rate_loop = _rate_loop_of(args, config)
+    report = certify(config, rate_loop)
+    margins = robustness(config, rate_loop=rate_loop)
+    summary = (_rates_summary(config) if rate_loop is None and config.output.mode == "auto"
+               and args.output_mode is None else [])
     if args.json:
-        print(json.dumps({**report.to_dict(), "robustness": [m.to_dict() for m in margins]},
-                         indent=2))
+        print(json.dumps({**report.to_dict(), "robustness": [m.to_dict() for m in margins],
+                          "rates_summary": summary}, indent=2))
     else:
-        print(render(report, margins, UncertaintyBox()))
+        print(render(report, margins, UncertaintyBox(), summary))
     return 0 if report.certified else 1
 
 
+def _rate_loop_of(args, config):
+    """The rate loop the check goes through (None: the torque loop), from the options."""
+    from ni_mav.analysis.rate_loop import default_rate_loop
+    from ni_mav.analysis.rate_loop_params import rate_loop_from_params, read_param_file
+
+    if args.autopilot_params:
+        if args.output_mode == "actuator":
+            raise ConfigError("--autopilot-params describes the rates loop: it cannot go with "
+                              "--output-mode actuator")
+        flavour, params = read_param_file(args.autopilot_params)
+        if args.autopilot and args.autopilot != flavour:
+            raise ConfigError(f"{args.autopilot_params}: a {flavour} parameter file, but "
+                              f"--autopilot {args.autopilot}")
+        return rate_loop_from_params(flavour, params, source="file")
+    rates = args.output_mode == "rates" or (args.output_mode is None and (
+        config.output.mode == "rates" or args.autopilot is not None))
+    if not rates:
+        return None
+    flavour = args.autopilot or ("ardupilot" if config.link.autopilot == "ardupilot" else "px4")
+    return default_rate_loop(flavour)
+
+
+def _rates_summary(config) -> list[dict]:
+    """The rates loop's sampled radius on both autopilots' defaults (``[output] mode = "auto"``)."""
+    from ni_mav.analysis.rate_loop import default_rate_loop
+
+    rows = []
+    for flavour in ("px4", "ardupilot"):
+        report = certify(config, default_rate_loop(flavour))
+        worst = max(report.loops, key=lambda loop: loop.sampled_radius)
+        rows.append({"autopilot": flavour, "certified": report.certified,
+                     "max_radius": worst.sampled_radius, "worst_loop": worst.name})
+    return rows
+
+
 # ----------------------------------------------------------------------------------- rendering
-def render(report: CertificateReport, margins=(), box=None) -> str:
+def render(report: CertificateReport, margins=(), box=None, rates_summary=()) -> str:
     """The human-readable certificate (and the robustness block, when ``margins`` are given)."""
     lines = [f"ni-mav check: {report.source}",
              f"  model: {report.rate_hz:g} Hz loop, {report.discretisation} filter, "
              f"{report.delay_samples} sample computation delay, motor lag "
-             f"{report.motor_time_constant:g} s, J = {report.inertia} kg m^2", ""]
+             f"{report.motor_time_constant:g} s, J = {report.inertia} kg m^2"]
+    lines += _loop_model_lines(report) + [""]
     lines += _conditions(report)
     loops = {loop.name: loop for loop in report.loops}
     for axis in report.axes:
@@ -94,12 +157,38 @@ def render(report: CertificateReport, margins=(), box=None) -> str:
             lines += [""] + _loop_lines(loop, report, f"coupled loop {loop.name} (full Gamma)")
     if margins:
         lines += [""] + _robustness_lines(margins, box)
+    if rates_summary:
+        lines += ["", "rates mode (the service picks it on PX4 v1.14+ and ArduPilot; informative "
+                      "here, certify it with --output-mode rates --autopilot px4|ardupilot):"]
+        lines += [f"  {_mark(row['certified'])} {row['autopilot']} default rate loop: max |z| = "
+                  f"{_num(row['max_radius'], 5)} ({row['worst_loop']})" for row in rates_summary]
     lines.append("")
     lines += [f"  WARN {warning}" for warning in report.warnings]
     lines += [f"  FAIL {failure}" for failure in report.failures]
     verdict = "CERTIFIED" if report.certified else "NOT CERTIFIED"
     lines.append(f"verdict: {verdict} (gamma = {_num(report.gamma, 5)})")
     return "\n".join(lines)
+
+
+def _loop_model_lines(report: CertificateReport) -> list[str]:
+    """Which loop the certificate closes: the torque loop, or the rates loop and its source."""
+    if report.rate_loop is None:
+        return ["  loop: torque (actuator mode): the NI torque drives the airframe directly"]
+    loop = report.rate_loop
+    modelled = report.rate_loop_ticks * report.rate_hz
+    lines = [f"  loop: rates: the NI law through the {loop['description']}",
+             f"    modelled at {modelled:g} Hz ({report.rate_loop_ticks} autopilot tick(s) per "
+             f"loop period" + ("" if math.isclose(modelled, loop["rate_hz"]) else
+                               f"; the vehicle's {loop['rate_hz']:g} Hz rounded") + ")"]
+    sources = loop.get("sources") or {}
+    defaulted = sorted(name for name, where in sources.items() if where == "default")
+    if sources:
+        lines.append(f"    {len(sources) - len(defaulted)} of {len(sources)} parameters from the "
+                     f"{next((w for w in sources.values() if w != 'default'), 'file')}"
+                     + (f"; defaults for {', '.join(defaulted)}" if defaulted else ""))
+    else:
+        lines.append(f"    the {loop['flavour']} defaults the project's SITL emulates")
+    return lines
 
 
 def _robustness_lines(margins, box) -> list[str]:
