@@ -210,34 +210,67 @@ def _jsonable(value):
 
 
 # ---------------------------------------------------------------------------------- entry points
-def certify(config, rate_loop: RateLoop | None = None) -> CertificateReport:
+def certify(config, rate_loop: RateLoop | None = None, service_rate_p=None,
+            effectiveness=None) -> CertificateReport:
     """Certify the gains of a :class:`ni_mav.config.Config` against its airframe and loop rate.
 
     The loop certified is the one its ``[output] mode`` closes (:func:`certified_rate_loop`):
     the torque loop, or in ``rates`` mode the law through ``rate_loop`` (default: the defaults of
-    the config's ``[mavlink] autopilot``, PX4's when that is "auto").
+    the config's ``[link] autopilot``, PX4's when that is "auto"). ``service_rate_p`` is the
+    rate-loop P the service divides by (default: the rate loop's own P). ``effectiveness`` is
+    the torque per unit of the autopilot's normalised torque [N m] (default: the airframe file's
+    frame in that autopilot's mixer units, :meth:`ni_mav.airframe.Airframe.for_autopilot`; the
+    service passes the table the vehicle reported).
     """
     controller, airframe = config.controller, config.airframe
     rate_loop = certified_rate_loop(config, rate_loop)
+    if rate_loop is not None and effectiveness is None:
+        flown = airframe.for_autopilot(rate_loop.flavour)
+        effectiveness = np.diag(flown.control_effectiveness)
     return certify_gains(controller.kp, controller.gamma_matrix, controller.phi, config.loop.rate_hz,
                          airframe.inertia, airframe.motor_time_constant,
                          discretisation=controller.discretisation,
                          torque_limit=controller.torque_limit, source=str(config.source),
-                         ki=controller.ki, rate_loop=rate_loop,
-                         effectiveness=np.diag(airframe.control_effectiveness))
+                         ki=controller.ki, rate_loop=rate_loop, effectiveness=effectiveness,
+                         service_rate_p=service_rate_p)
+
+
+def sampled_radii(config, rate_loop: RateLoop | None = None) -> dict[str, float]:
+    """Largest ``|z|`` of each nominal sampled loop (condition 4 alone, no step predictions): the
+    quick look ``ni-mav check`` takes at the rates loop of ``[output] mode = "auto"``."""
+    controller, airframe = config.controller, config.airframe
+    rate_loop = certified_rate_loop(config, rate_loop)
+    effectiveness = None if rate_loop is None else np.diag(
+        airframe.for_autopilot(rate_loop.flavour).control_effectiveness)
+    build = _loop_builder(rate_loop, effectiveness, config.loop.rate_hz)
+    gamma_m = controller.gamma_matrix
+    diagonal = np.allclose(gamma_m, np.diag(np.diag(gamma_m)), rtol=0, atol=0)
+    radii = {}
+    for group in ([[i] for i in range(3)] if diagonal else [[0, 1, 2]]):
+        sub = gamma_m[np.ix_(group, group)]
+        loop = build(group, np.asarray(controller.kp)[group], sub if len(group) > 1 else np.diag(sub),
+                     np.asarray(controller.phi)[group], np.asarray(airframe.inertia)[group],
+                     airframe.motor_time_constant, 1, 0.0, controller.discretisation,
+                     np.asarray(controller.ki)[group])
+        radii["+".join(AXES[i] for i in group)] = loop.spectral_radius()
+    return radii
 
 
 def certified_rate_loop(config, rate_loop: RateLoop | None = None) -> RateLoop | None:
     """The autopilot rate loop a config's certificate goes through (None: the torque loop).
 
     ``rate_loop`` when given (the vehicle's, or a parameter file's); else, in ``rates`` mode, the
-    defaults of the config's autopilot (PX4's for "auto"); else None.
+    defaults of the config's autopilot (PX4's for "auto"), and with ``[output] mode = "auto"`` on
+    ArduPilot (which has no actuator input, so "auto" flies rates there) ArduCopter's defaults;
+    else None (the torque loop: actuator mode, or "auto", which PX4 v1.13 flies in actuator mode;
+    the service certifies the vehicle's own rate loop at configure when it flies rates).
     """
     if rate_loop is not None:
         return rate_loop
-    if config.output.mode != "rates":
-        return None
-    return default_rate_loop("ardupilot" if config.link.autopilot == "ardupilot" else "px4")
+    ardupilot = config.link.autopilot == "ardupilot"
+    if config.output.mode == "rates" or (config.output.mode == "auto" and ardupilot):
+        return default_rate_loop("ardupilot" if ardupilot else "px4")
+    return None
 
 
 def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
@@ -245,7 +278,7 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
                   discretisation: str = "zoh", torque_limit=None, step_deg: float = STEP_DEG,
                   informative_latency_s: float = SENSOR_LATENCY_S,
                   source: str = "", ki=None, rate_loop: RateLoop | None = None,
-                  effectiveness=None) -> CertificateReport:
+                  effectiveness=None, service_rate_p=None) -> CertificateReport:
     """Certify raw NI gains (no config file needed; the tuner and the tests use this).
 
     Parameters
@@ -286,6 +319,8 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
     effectiveness : array_like, shape (3,)
         Body torque per unit normalised torque [N m] (the mixer's diagonal); needed with
         ``rate_loop``.
+    service_rate_p : array_like, shape (3,), optional
+        The rate-loop P the service's rates encoder divides by (default ``rate_loop``'s ``K P``).
 
     Returns
     -------
@@ -305,7 +340,7 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         motor_time_constant=float(motor_time_constant), inertia=inertia_v.tolist(),
         ki=[0.0, 0.0, 0.0] if ki is None else np.broadcast_to(np.asarray(ki, float), (3,)).tolist(),
         step_deg=float(step_deg), source=source)
-    build = _loop_builder(rate_loop, effectiveness, rate_hz)
+    build = _loop_builder(rate_loop, effectiveness, rate_hz, service_rate_p)
     if rate_loop is not None:
         report.output_mode, report.rate_loop = "rates", _rate_loop_dict(rate_loop)
         report.rate_loop_ticks = substeps(rate_hz, rate_loop.rate_hz)
@@ -331,7 +366,7 @@ def _rate_loop_dict(rate_loop: RateLoop) -> dict:
     return values
 
 
-def _loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float):
+def _loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float, service_rate_p=None):
     """``build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
     torque_scale)``: the sampled loop of a group of axes, torque loop or rates loop."""
     if rate_loop is not None and effectiveness is None:
@@ -342,8 +377,10 @@ def _loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float):
         if rate_loop is None:
             return sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, delay_samples, latency,
                                 discretisation, ki=ki, torque_scale=torque_scale)
+        rate_p = (rate_loop.proportional if service_rate_p is None
+                  else np.asarray(service_rate_p, float))[group]
         return rates_sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, rate_loop.axis(group),
-                                  np.asarray(effectiveness, float)[group],
+                                  np.asarray(effectiveness, float)[group], service_rate_p=rate_p,
                                   delay_samples=delay_samples, extra_latency_s=latency,
                                   discretisation=discretisation, ki=ki, torque_scale=torque_scale)
 

@@ -367,7 +367,7 @@ def rates_sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_const
         service's normalisation and the vehicle's (times ``torque_scale``).
     service_rate_p : array_like, shape (m,), optional
         The rate-loop P the service divides by (``[output] rate_loop_p`` or what it read from the
-        vehicle); default ``rate_loop.p``, which is what the service reads.
+        vehicle); default ``rate_loop.proportional`` (``K P``), what the service uses.
     """
     if delay_samples < 0 or extra_latency_s < 0:
         raise ValueError("delays must be non-negative")
@@ -381,7 +381,7 @@ def rates_sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_const
     gamma_m = _matrix(gamma, m)
     filt = axis_filter(gamma_m if m > 1 else gamma_m[0, 0], _vector(phi, m), period, discretisation)
     c = _vector(effectiveness, m)
-    p_svc = np.asarray(rate_loop.p if service_rate_p is None else service_rate_p, float)
+    p_svc = np.asarray(rate_loop.proportional if service_rate_p is None else service_rate_p, float)
     return RatesSampledLoop(
         period=period, delay_s=delay_samples * period + extra_latency_s, kp=kp, filter=filt,
         ki=None if ki is None else _vector(ki, m), delay_whole=whole,

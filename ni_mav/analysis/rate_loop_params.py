@@ -130,7 +130,8 @@ def read_param_file(path) -> tuple[str, dict[str, float]]:
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as error:
-        raise ConfigError(f"{path}: cannot read the parameter file: {error.strerror}") from None
+        raise ConfigError(path, "parameter file", "<unreadable>",
+                          f"a readable file ({error.strerror})") from None
     params: dict[str, float] = {}
     for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
@@ -138,15 +139,15 @@ def read_param_file(path) -> tuple[str, dict[str, float]]:
             continue
         name, value = _parse_line(line)
         if name is None:
-            raise ConfigError(f"{path}:{number}: {raw.strip()!r} is not a parameter line "
-                              "(expected QGC 'sysid compid NAME value type' or 'NAME,value')")
+            raise ConfigError(f"{path}:{number}", "line", raw.strip(),
+                              "a parameter line: QGC 'sysid compid NAME value type' or 'NAME,value'")
         params[name] = value
     if any(n.startswith(("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE", "IMU_GYRO")) for n in params):
         return "px4", params
     if any(n.startswith("ATC_RAT_") for n in params):
         return "ardupilot", params
-    raise ConfigError(f"{path}: no rate-loop parameter of PX4 (MC_ROLLRATE_P...) or ArduPilot "
-                      f"(ATC_RAT_RLL_P...) in {len(params)} parameters")
+    raise ConfigError(path, "rate-loop parameters", f"none of {len(params)} parameters",
+                      "PX4's (MC_ROLLRATE_P...) or ArduPilot's (ATC_RAT_RLL_P...)")
 
 
 def _parse_line(line: str) -> tuple[str | None, float]:

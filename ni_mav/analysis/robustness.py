@@ -86,7 +86,8 @@ class _Loop:
         controller, airframe = config.controller, config.airframe
         self.group = group
         self.rate_loop = None if rate_loop is None else rate_loop.axis(group)
-        self.effectiveness = np.diag(airframe.control_effectiveness)[group]
+        flown = airframe if rate_loop is None else airframe.for_autopilot(rate_loop.flavour)
+        self.effectiveness = np.diag(flown.control_effectiveness)[group]
         gamma = controller.gamma_matrix[np.ix_(group, group)]
         self.args = dict(kp=np.asarray(controller.kp)[group],
                          gamma=gamma if len(group) > 1 else np.diag(gamma),

@@ -112,12 +112,12 @@ def _rate_loop_of(args, config):
 
     if args.autopilot_params:
         if args.output_mode == "actuator":
-            raise ConfigError("--autopilot-params describes the rates loop: it cannot go with "
-                              "--output-mode actuator")
+            raise ConfigError(args.autopilot_params, "--output-mode", "actuator",
+                              "rates (a parameter file describes the rates loop)")
         flavour, params = read_param_file(args.autopilot_params)
         if args.autopilot and args.autopilot != flavour:
-            raise ConfigError(f"{args.autopilot_params}: a {flavour} parameter file, but "
-                              f"--autopilot {args.autopilot}")
+            raise ConfigError(args.autopilot_params, "--autopilot", args.autopilot,
+                              f"{flavour} (the file holds {flavour} parameters)")
         return rate_loop_from_params(flavour, params, source="file")
     rates = args.output_mode == "rates" or (args.output_mode is None and (
         config.output.mode == "rates" or args.autopilot is not None))
@@ -129,14 +129,15 @@ def _rate_loop_of(args, config):
 
 def _rates_summary(config) -> list[dict]:
     """The rates loop's sampled radius on both autopilots' defaults (``[output] mode = "auto"``)."""
+    from ni_mav.analysis.certificate import sampled_radii
     from ni_mav.analysis.rate_loop import default_rate_loop
 
     rows = []
     for flavour in ("px4", "ardupilot"):
-        report = certify(config, default_rate_loop(flavour))
-        worst = max(report.loops, key=lambda loop: loop.sampled_radius)
-        rows.append({"autopilot": flavour, "certified": report.certified,
-                     "max_radius": worst.sampled_radius, "worst_loop": worst.name})
+        radii = sampled_radii(config, default_rate_loop(flavour))
+        worst = max(radii, key=radii.get)
+        rows.append({"autopilot": flavour, "certified": bool(radii[worst] < 1.0),
+                     "max_radius": radii[worst], "worst_loop": worst})
     return rows
 
 

@@ -219,13 +219,16 @@ class ArduPilotRateControl:
         ``ATC_RAT_*_FLTT``, ``_FLTE``, ``_FLTD`` [Hz]; 0 = unfiltered.
     output_limit : array_like, shape (3,)
         Normalised torque the mixer can deliver; reaching it sets the axis' limit flag.
+    gain_ff : array_like, shape (3,)
+        ``ATC_RAT_*_FF``: ``+ FF target`` on the filtered target (``AC_PID::get_ff``; default 0).
     """
 
     def __init__(self, rate_hz: float, gain_p=ARDUPILOT_RATE_P, gain_i=ARDUPILOT_RATE_I,
                  gain_d=ARDUPILOT_RATE_D, integrator_max=ARDUPILOT_RATE_IMAX,
                  filter_target_hz=ARDUPILOT_FILTER_TARGET_HZ,
                  filter_error_hz=ARDUPILOT_FILTER_ERROR_HZ,
-                 filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ, output_limit=1.0) -> None:
+                 filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ, output_limit=1.0,
+                 gain_ff=0.0) -> None:
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
         self.rate_hz = float(rate_hz)
@@ -233,6 +236,7 @@ class ArduPilotRateControl:
         self.gain_p = as_vector3(gain_p, "gain_p")
         self.gain_i = as_vector3(gain_i, "gain_i")
         self.gain_d = as_vector3(gain_d, "gain_d")
+        self.gain_ff = as_vector3(gain_ff, "gain_ff")
         self.integrator_max = as_vector3(integrator_max, "integrator_max")
         self.alpha_target = _lowpass_alpha(self.period, filter_target_hz, "filter_target_hz")
         self.alpha_error = _lowpass_alpha(self.period, filter_error_hz, "filter_error_hz")
@@ -262,7 +266,8 @@ class ArduPilotRateControl:
         rate = np.asarray(rate, dtype=float)
         self._filter_inputs(rate_target, rate)
         self._update_integrator(self._limited | self._external_limit)
-        raw = self.gain_p * self._error + self._integrator + self.gain_d * self._derivative
+        raw = (self.gain_p * self._error + self._integrator + self.gain_d * self._derivative
+               + self.gain_ff * self._target)
         output = np.clip(raw, -self.output_limit, self.output_limit)
         self._limited = np.abs(raw) >= self.output_limit
         self._last_output = output
@@ -335,7 +340,7 @@ class ArduPilotCascade:
                  filter_error_hz=ARDUPILOT_FILTER_ERROR_HZ,
                  filter_derivative_hz=ARDUPILOT_FILTER_DERIVATIVE_HZ,
                  input_tc: float = ARDUPILOT_INPUT_TC, shaper: str = "first_order",
-                 gyro_filter_hz: float = ARDUPILOT_GYRO_FILTER_HZ) -> None:
+                 gyro_filter_hz: float = ARDUPILOT_GYRO_FILTER_HZ, rate_ff=0.0) -> None:
         self.effectiveness = as_control_effectiveness(torque_scale)
         self.gyro_filter = Biquad.lowpass(gyro_filter_hz, rate_hz)
         self.input_shaping = InputShaper(rate_hz, accel_max_cdss, input_tc, shaper)
@@ -349,7 +354,7 @@ class ArduPilotCascade:
                                                    rate_p[2], use_sqrt_controller)
         self.rate_control = ArduPilotRateControl(rate_hz, rate_p, rate_i, rate_d, integrator_max,
                                                  filter_target_hz, filter_error_hz,
-                                                 filter_derivative_hz, output_limit)
+                                                 filter_derivative_hz, output_limit, gain_ff=rate_ff)
         self.rate_hz = self.rate_control.rate_hz
         self._rate_target = np.zeros(3)
         self._torque = np.zeros(3)

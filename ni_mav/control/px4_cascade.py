@@ -15,9 +15,9 @@ parameters, so that the NI law can be compared with the controller most PX4 vehi
   (:meth:`Px4Cascade.update_rates`), as PX4 does for body-rate set-points.
 
 What is deliberately left out: the attitude reference model / feed-forward added to PX4 in 2025
-(``MC_REF_FF``; with it off PX4 is exactly the legacy controller modelled here), the rate
-feed-forward ``MC_*RATE_FF`` (default 0) and thrust handling. Gyro low-pass filtering
-(``IMU_GYRO_CUTOFF``) belongs to the sensor model, not here. This module uses the gyro: it is a
+(``MC_REF_FF``; with it off PX4 is exactly the legacy controller modelled here) and thrust
+handling. The rate gain ``MC_*RATE_K`` and feed-forward ``MC_*RATE_FF`` (defaults 1 and 0) are
+in. Gyro low-pass filtering (``IMU_GYRO_CUTOFF``) belongs to the sensor model, not here. This module uses the gyro: it is a
 baseline, never part of the NI path.
 """
 
@@ -173,6 +173,8 @@ class RateControl:
         this limit sets the saturation flag of its direction, like PX4's allocator does.
     dgyro_cutoff_hz : float or None
         Cut-off of the D-term low-pass [Hz]; ``None`` (or at/above Nyquist) uses the raw difference.
+    gain_ff : array_like, shape (3,)
+        ``MC_*RATE_FF``: rate feed-forward, ``+ FF rate_sp`` (default 0, as PX4).
 
     Notes
     -----
@@ -186,7 +188,7 @@ class RateControl:
 
     def __init__(self, rate_hz: float, gain_p=PX4_RATE_P, gain_i=PX4_RATE_I, gain_d=PX4_RATE_D,
                  integrator_limit=PX4_INTEGRATOR_LIMIT, output_limit=1.0,
-                 dgyro_cutoff_hz: float | None = PX4_DGYRO_CUTOFF_HZ) -> None:
+                 dgyro_cutoff_hz: float | None = PX4_DGYRO_CUTOFF_HZ, gain_ff=0.0) -> None:
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
         self.rate_hz = float(rate_hz)
@@ -194,6 +196,7 @@ class RateControl:
         self.gain_p = as_vector3(gain_p, "gain_p")
         self.gain_i = as_vector3(gain_i, "gain_i")
         self.gain_d = as_vector3(gain_d, "gain_d")
+        self.gain_ff = as_vector3(gain_ff, "gain_ff")
         self.integrator_limit = as_vector3(integrator_limit, "integrator_limit")
         self.output_limit = as_vector3(output_limit, "output_limit", positive=True)
         self._accel_filter = Biquad.lowpass(dgyro_cutoff_hz, self.rate_hz)
@@ -240,7 +243,8 @@ class RateControl:
         rate = np.asarray(rate, dtype=float)
         self._angular_accel = self._filtered_angular_accel(rate)
         error = rate_setpoint - rate
-        raw = self.gain_p * error + self._integral - self.gain_d * self._angular_accel
+        raw = (self.gain_p * error + self._integral - self.gain_d * self._angular_accel
+               + self.gain_ff * rate_setpoint)
         output = np.clip(raw, -self.output_limit, self.output_limit)
         if not landed:
             self._update_integral(error)
@@ -303,6 +307,9 @@ class Px4Cascade:
         See :class:`AttitudeControl` (``rate_limit_dps`` in deg/s, as PX4's parameters).
     rate_p, rate_i, rate_d, integrator_limit, dgyro_cutoff_hz
         See :class:`RateControl`.
+    rate_k, rate_ff : array_like, shape (3,)
+        ``MC_*RATE_K`` (multiplies P, I and D, as ``MulticopterRateControl::parameters_updated``)
+        and ``MC_*RATE_FF``.
     """
 
     uses_gyro = True
@@ -311,7 +318,8 @@ class Px4Cascade:
                  attitude_gain=PX4_ATTITUDE_P, yaw_weight: float = PX4_YAW_WEIGHT,
                  rate_limit_dps=PX4_RATE_MAX_DPS, rate_p=PX4_RATE_P, rate_i=PX4_RATE_I,
                  rate_d=PX4_RATE_D, integrator_limit=PX4_INTEGRATOR_LIMIT,
-                 dgyro_cutoff_hz: float | None = PX4_DGYRO_CUTOFF_HZ) -> None:
+                 dgyro_cutoff_hz: float | None = PX4_DGYRO_CUTOFF_HZ, rate_k=1.0,
+                 rate_ff=0.0) -> None:
         self.effectiveness = as_control_effectiveness(torque_scale)
         self.torque_scale = as_vector3(np.diag(self.effectiveness), "torque_scale", positive=True)
         self.torque_limit = (None if torque_limit is None
@@ -320,8 +328,11 @@ class Px4Cascade:
                         else np.minimum(1.0, self.torque_limit / self.torque_scale))
         rate_limit = np.deg2rad(as_vector3(rate_limit_dps, "rate_limit_dps"))
         self.attitude_control = AttitudeControl(attitude_gain, yaw_weight, rate_limit)
-        self.rate_control = RateControl(rate_hz, rate_p, rate_i, rate_d, integrator_limit,
-                                        output_limit, dgyro_cutoff_hz)
+        k = as_vector3(rate_k, "rate_k")
+        self.rate_control = RateControl(rate_hz, k * as_vector3(rate_p, "rate_p"),
+                                        k * as_vector3(rate_i, "rate_i"),
+                                        k * as_vector3(rate_d, "rate_d"), integrator_limit,
+                                        output_limit, dgyro_cutoff_hz, gain_ff=rate_ff)
         self.rate_hz = self.rate_control.rate_hz
         self._rate_setpoint = np.zeros(3)
         self._torque = np.zeros(3)

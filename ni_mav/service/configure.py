@@ -19,7 +19,11 @@ What is read from the vehicle, and logged in words (what was read, and what fell
 * the mixer the vehicle runs (``SYS_AUTOSTART`` on PX4 v1.13, ``CA_ROTOR*`` on v1.14+,
   ``FRAME_CLASS``/``FRAME_TYPE`` on ArduPilot) against the airframe file's ``mixer``, refused on
   a mismatch (:mod:`ni_mav.service.vehicle_airframe`), and the autopilot's hover throttle
-  (``MPC_THR_HOVER``, ``MOT_THST_HOVER``), which replaces the file's: :attr:`Configurator.airframe`.
+  (``MPC_THR_HOVER``, ``MOT_THST_HOVER``), which replaces the file's: :attr:`Configurator.airframe`;
+* in ``rates`` mode, the autopilot's whole rate loop (gains, filters, loop rate; read at once),
+  through which the gains must be certified before anything engages
+  (:mod:`ni_mav.service.rate_loop_check`: refused with a :class:`ConfigError` otherwise), and
+  the rates encoder's P (``K P`` on PX4).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from ni_mav.analysis.rate_loop_params import rate_loop_from_params, rate_loop_param_names
 from ni_mav.errors import ConfigError
 from ni_mav.service import engage as eng
 from ni_mav.service.ardupilot.thrust import ClimbRateLimits, ThrustSemantics, semantics_from_guid_options
@@ -40,6 +45,7 @@ from ni_mav.service.autopilot_hold import (FLOAT32_SLACK, HOLD_PARAMETER, loss_a
 from ni_mav.service.flavour import Px4Flavour
 from ni_mav.service import param_names as names
 from ni_mav.service.parameters import read_first, read_parameter, write_parameter
+from ni_mav.service.rate_loop_check import check_rates_gains, describe_reading, encoder_rate_p
 from ni_mav.service.refusal import RCL_EXCEPT_OFFBOARD
 from ni_mav.service import vehicle_airframe as va
 
@@ -92,6 +98,8 @@ class Configurator:
         self.airframe = config.airframe
         #: The rate-loop P gains the rates encoder assumes (read, or the config's).
         self.rate_loop_p = None
+        #: Rates mode: the vehicle's rate loop as read (:class:`ni_mav.analysis.rate_loop.RateLoop`).
+        self.rate_loop = None
         #: The output mode flown: ``[output] mode``, or what "auto" resolved to (read_version).
         self.output_mode = config.output.mode
 
@@ -140,6 +148,7 @@ class Configurator:
             await self.read_thrust_semantics()
         if self.output_mode == "rates":
             await self.read_rate_gains()
+            await self.certify_rate_loop()
         await self.secure_hold_time()
         if self.profile.name == "px4":
             await self.check_px4_failsafes()
@@ -332,6 +341,22 @@ class Configurator:
                 f"; not present: {', '.join(missing)}, using the config's default" if missing else "")
         self.rate_loop_p = gains
         return gains
+
+    async def certify_rate_loop(self) -> None:
+        """Read the vehicle's rate loop (every parameter at once), set the encoder's P from it,
+        and certify the gains through it (:mod:`ni_mav.service.rate_loop_check`)."""
+        flavour = self.profile.name
+        wanted = rate_loop_param_names(flavour)
+        values = await asyncio.gather(*(self.read(name) for name in wanted))
+        loop = rate_loop_from_params(flavour, {n: v for n, v in zip(wanted, values) if v is not None})
+        log.info("%s", describe_reading(loop))
+        from_file = self.config.output.rate_loop_p_from_file
+        rate_p = encoder_rate_p(loop, self.rate_loop_p, from_file)
+        if not from_file and not np.allclose(rate_p, self.rate_loop_p):
+            log.info("rates mode: PX4 scales its rate P by MC_*RATE_K: the encoder divides by "
+                     "K P = %s", "/".join(f"{p:g}" for p in rate_p))
+        self.rate_loop, self.rate_loop_p = loop, rate_p
+        check_rates_gains(self.config, self.airframe, loop, rate_p)   # ConfigError: refused
 
     async def request_interval(self, message_id: int, rate_hz: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL, retried until a COMMAND_ACK; True if accepted."""

@@ -520,10 +520,11 @@ class ArduCopterAutopilot(LandDetector):
         for name, (key, axis) in ATTITUDE_GAINS.items():
             gains[key][axis] = self.params[name]
         return ArduPilotCascade.from_airframe(self.airframe, self.rate_hz,
-                                              shaper=SHAPER_BY_VERSION[self.version], **gains)
+                                              shaper=SHAPER_BY_VERSION[self.version],
+                                              gyro_filter_hz=self.params["INS_GYRO_FILTER"], **gains)
 
     def _on_param_change(self, name: str, value: float) -> None:
-        if name in ATTITUDE_GAINS:
+        if name in ATTITUDE_GAINS or name == "INS_GYRO_FILTER":
             self.cascade = self._make_cascade()       # integrators restart from zero
         elif name in ("WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "WPNAV_ACCEL_Z"):
             self.vertical.set_speed_limits(*self._vertical_limits())

@@ -28,6 +28,9 @@ PSC_VELZ_P         REAL32  5.0       live: climb-rate P of :mod:`sitl.ardupilot.
 ATC_ANG_*_P        REAL32  4.5       live: angle P (RLL, PIT, YAW)
 ATC_RAT_RLL/PIT_*  REAL32  P 0.135, I 0.135, D 0.0036   live: rate PID
 ATC_RAT_YAW_*      REAL32  P 0.18, I 0.018, D 0         live: yaw rate PID
+ATC_RAT_*_FF       REAL32  0                            live: rate feed-forward
+ATC_RAT_*_FLTT/E/D REAL32  20/0/20 Hz (yaw 20/2.5/20)   live: target, error, D filters
+INS_GYRO_FILTER    INT16   20 Hz     live: the gyro low-pass the rate loop reads
 PILOT_SPEED_UP     INT16   250 cm/s  live: ALT_HOLD/LOITER stick climb rate at full throttle
 PILOT_SPEED_DN     INT16   0 cm/s    live: stick descent rate at zero throttle (0: PILOT_SPEED_UP)
 SITL_RC_PRESENT    INT8    1         live: the SITL's RC receiver model (:mod:`sitl.shared.rc`)
@@ -61,7 +64,10 @@ _INTEGER_RANGES = {INT8: (-(2**7), 2**7 - 1), INT16: (-(2**15), 2**15 - 1),
 ATTITUDE_GAINS = {
     **{f"ATC_ANG_{axis}_P": ("angle_p", i) for i, axis in enumerate(("RLL", "PIT", "YAW"))},
     **{f"ATC_RAT_{axis}_{term}": (f"rate_{term.lower()}", i)
-       for i, axis in enumerate(("RLL", "PIT", "YAW")) for term in ("P", "I", "D")},
+       for i, axis in enumerate(("RLL", "PIT", "YAW")) for term in ("P", "I", "D", "FF")},
+    **{f"ATC_RAT_{axis}_{term}": (key, i) for i, axis in enumerate(("RLL", "PIT", "YAW"))
+       for term, key in (("FLTT", "filter_target_hz"), ("FLTE", "filter_error_hz"),
+                         ("FLTD", "filter_derivative_hz"))},
 }
 
 
@@ -111,13 +117,18 @@ def arducopter_param_specs(airframe, guided_options: int, guided_timeout: float,
     system_id : int
         ``SYSID_THISMAV``.
     """
-    from ni_mav.control.ardupilot_cascade import (ARDUPILOT_ANGLE_P, ARDUPILOT_RATE_D,
-                                                  ARDUPILOT_RATE_I, ARDUPILOT_RATE_P)
+    from ni_mav.control.ardupilot_cascade import (
+        ARDUPILOT_ANGLE_P, ARDUPILOT_FILTER_DERIVATIVE_HZ, ARDUPILOT_FILTER_ERROR_HZ,
+        ARDUPILOT_FILTER_TARGET_HZ, ARDUPILOT_GYRO_FILTER_HZ, ARDUPILOT_RATE_D, ARDUPILOT_RATE_I,
+        ARDUPILOT_RATE_P)
     from sitl.shared.airframe_params import ardupilot_frame_param_specs
     from sitl.shared.rc import RC_PARAM_DEFAULTS
 
     defaults = {"angle_p": ARDUPILOT_ANGLE_P, "rate_p": ARDUPILOT_RATE_P,
-                "rate_i": ARDUPILOT_RATE_I, "rate_d": ARDUPILOT_RATE_D}
+                "rate_i": ARDUPILOT_RATE_I, "rate_d": ARDUPILOT_RATE_D, "rate_ff": (0.0, 0.0, 0.0),
+                "filter_target_hz": ARDUPILOT_FILTER_TARGET_HZ,
+                "filter_error_hz": ARDUPILOT_FILTER_ERROR_HZ,
+                "filter_derivative_hz": ARDUPILOT_FILTER_DERIVATIVE_HZ}
     gains = [ParamSpec(name, REAL32, defaults[key][axis])
              for name, (key, axis) in ATTITUDE_GAINS.items()]
     return (
@@ -139,6 +150,7 @@ def arducopter_param_specs(airframe, guided_options: int, guided_timeout: float,
         *ardupilot_frame_param_specs(airframe),
         ParamSpec("SYSID_THISMAV", INT16, int(system_id)),
         ParamSpec("SCHED_LOOP_RATE", INT16, 400),
+        ParamSpec("INS_GYRO_FILTER", INT16, int(ARDUPILOT_GYRO_FILTER_HZ)),
     )
 
 

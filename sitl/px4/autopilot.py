@@ -61,7 +61,7 @@ from sitl.shared.hold_control import HoldController, HoldTarget
 from sitl.shared.land_detector import LandDetector
 from sitl.px4.offboard import ActuatorSetpoint, AttitudeSetpoint, OffboardStream, RateSetpoint, Setpoint
 from sitl.shared.airframe_params import px4_airframe
-from sitl.px4.parameters import px4_param_specs
+from sitl.px4.parameters import RATE_GAINS, px4_param_specs, rate_gains
 from sitl.shared.rc import RcInput, stick_climb_rate
 
 #: SET_ATTITUDE_TARGET type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK).
@@ -145,12 +145,13 @@ class Autopilot(LandDetector):
         self.version = getattr(config, "px4_version", "1.13")
         self.airframe = airframe = px4_airframe(airframe, self.version)   # PX4's own mixing table
         self.period = 1.0 / float(rate_hz)
-        self.cascade = make_px4_cascade(airframe, rate_hz)
+        self.rate_hz = float(rate_hz)
         self.hold = HoldController(airframe)
         self.stream = OffboardStream(config.offboard_min_rate_hz, config.offboard_warmup,
                                      config.offboard_loss_timeout)
         self.params = ParameterStore(px4_param_specs(self.version, airframe, config.system_id),
                                      on_change=self._on_param_change)
+        self.cascade = make_px4_cascade(airframe, rate_hz, **rate_gains(self.params))
         self.params.set("COM_OF_LOSS_T", config.offboard_loss_timeout)
         self.armed = False
         self._preflight_passed = True
@@ -499,6 +500,8 @@ class Autopilot(LandDetector):
     def _on_param_change(self, name: str, value: float) -> None:
         if name == "COM_OF_LOSS_T":
             self.stream.loss_timeout = max(float(value), 0.0)
+        elif name in RATE_GAINS:                          # the integrator restarts from zero
+            self.cascade = make_px4_cascade(self.airframe, self.rate_hz, **rate_gains(self.params))
 
     def _reset(self, now: float, state) -> None:
         self.boot_time = now
@@ -533,13 +536,14 @@ class Autopilot(LandDetector):
         self._events.append(AutopilotEvent(now, severity, text[:50]))
 
 
-def make_px4_cascade(airframe: Airframe, rate_hz: float) -> Px4Cascade:
-    """The autopilot's attitude and rate loops: PX4's cascade with its default gains.
+def make_px4_cascade(airframe: Airframe, rate_hz: float, **rate_gains) -> Px4Cascade:
+    """The autopilot's attitude and rate loops: PX4's cascade, its default gains unless
+    ``rate_gains`` (``rate_p``, ``rate_i``, ``rate_d``, ``rate_k``, ``rate_ff``) say otherwise.
 
     ``update(attitude, reference, gyro)`` and ``update_rates(rates, gyro, landed)`` give body
     torque [N m]; ``status()["rate_setpoint"]`` the attitude loop's rate reference [rad/s].
     """
-    return Px4Cascade.from_airframe(airframe, rate_hz)
+    return Px4Cascade.from_airframe(airframe, rate_hz, **rate_gains)
 
 
 def _canonical_mode(custom_mode: int) -> int:

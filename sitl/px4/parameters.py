@@ -47,14 +47,41 @@ def px4_param_specs(version: str, airframe, system_id: int) -> tuple[ParamSpec, 
         ParamSpec("MC_ROLL_P", REAL32, 6.5),                # v1.13-v1.15 defaults
         ParamSpec("MC_PITCH_P", REAL32, 6.5),
         ParamSpec("MC_YAW_P", REAL32, 2.8),
-        ParamSpec("MC_ROLLRATE_P", REAL32, 0.15),
-        ParamSpec("MC_PITCHRATE_P", REAL32, 0.15),
-        ParamSpec("MC_YAWRATE_P", REAL32, 0.2),
+        *rate_loop_param_specs(),
         ParamSpec("COM_OBC_LOSS_T", REAL32, 5.0),           # onboard-controller loss [s]
         ParamSpec("SITL_PREFLIGHT_S", REAL32, 12.0),        # boot -> preflight checks pass [s]
         ParamSpec("SITL_RC_PRESENT", INT32, RC_PARAM_DEFAULTS["px4"]["SITL_RC_PRESENT"]),
         ParamSpec("SITL_RC_THROTTLE", REAL32, RC_PARAM_DEFAULTS["px4"]["SITL_RC_THROTTLE"]),
     )
+
+
+#: The rate controller's parameters (``mc_rate_control_params.c``, v1.13-v1.15 defaults), live:
+#: a change rebuilds the SITL's rate loop (:func:`rate_gains`). name -> (cascade keyword, axis).
+RATE_GAINS = {f"MC_{axis}RATE_{term}": (f"rate_{term.lower()}", i)
+              for i, axis in enumerate(("ROLL", "PITCH", "YAW")) for term in ("P", "I", "D", "K", "FF")}
+_RATE_DEFAULTS = {"P": (0.15, 0.15, 0.2), "I": (0.2, 0.2, 0.1), "D": (0.003, 0.003, 0.0),
+                  "K": (1.0, 1.0, 1.0), "FF": (0.0, 0.0, 0.0)}
+#: What the SITL's rate loop is, as PX4's sensor parameters say it (informative; PX4 needs a
+#: reboot for them): the gyro the rate loop reads is unfiltered (``IMU_GYRO_CUTOFF`` 0, where PX4
+#: defaults to 30 Hz), the D term's acceleration is low-passed at 30 Hz, and the loop runs at
+#: the SITL's 250 Hz (``IMU_GYRO_RATEMAX``; PX4 defaults to 400).
+SENSOR_RATE_PARAMS = (("IMU_GYRO_CUTOFF", REAL32, 0.0), ("IMU_DGYRO_CUTOFF", REAL32, 30.0),
+                      ("IMU_GYRO_RATEMAX", INT32, 250))
+
+
+def rate_loop_param_specs() -> tuple[ParamSpec, ...]:
+    """``MC_*RATE_P/I/D/K/FF`` and the IMU filter/rate parameters, PX4's order."""
+    gains = tuple(ParamSpec(name, REAL32, _RATE_DEFAULTS[name.rsplit("_", 1)[1]][axis])
+                  for name, (_, axis) in RATE_GAINS.items())
+    return gains + tuple(ParamSpec(*spec) for spec in SENSOR_RATE_PARAMS)
+
+
+def rate_gains(params) -> dict:
+    """The cascade keywords (``rate_p`` ... ``rate_ff``, 3 values each) from the live values."""
+    gains: dict = {}
+    for name, (key, axis) in RATE_GAINS.items():
+        gains.setdefault(key, [0.0, 0.0, 0.0])[axis] = float(params[name])
+    return gains
 
 
 class ParameterTable(StoreParameterTable):

@@ -33,9 +33,59 @@ def test_default_config_is_certified():
     for text in ("DC-gain condition", "SNI, continuous", "SNI, sampled", "sampled closed loop stable",
                  "roll:", "pitch:", "yaw:", "poles, continuous", "poles, sampled", "2% settling",
                  "clipped at", "+10 ms latency", "robustness (informative", "gain margin up",
-                 "phase margin", "delay margin", "points stable; worst max |z|"):
+                 "phase margin", "delay margin", "points stable; worst max |z|",
+                 "loop: torque (actuator mode)"):
         assert text in out, text
-    assert "FAIL" not in out
+    certificate, _, rates = out.partition("rates mode (the service picks it")
+    assert "FAIL" not in certificate
+    # [output] mode = "auto": the rates loop the service flies on PX4 v1.14+ and ArduPilot,
+    # informative (exit 0 above): these torque-loop gains fail ArduCopter's default yaw loop.
+    assert "[pass] px4 default rate loop: max |z| = 0.998" in rates
+    assert "[FAIL] ardupilot default rate loop: max |z| = 1.004" in rates and "(yaw)" in rates
+
+
+def test_the_shipped_rates_configs_are_certified_on_their_autopilots_rate_loop():
+    for name, flavour in (("ni-f450-rates.toml", "px4"), ("ni-f450-ardupilot.toml", "ardupilot")):
+        result = check(str(default_config_path().parent / name))
+        assert result.returncode == 0, result.stdout + result.stderr
+        assert f"loop: rates: the NI law through the {flavour} rate loop at 250 Hz" in result.stdout
+        assert "the " + flavour + " defaults the project's SITL emulates" in result.stdout
+        assert "FAIL" not in result.stdout and "verdict: CERTIFIED" in result.stdout
+
+
+def test_the_px4_rates_gains_are_refused_on_ardupilots_rate_loop():
+    """ArduCopter's lightly damped default yaw loop: kp 1.2 limit-cycles there (measured in the
+    SITL by tests/integration/test_rates_certificate.py)."""
+    result = check(str(default_config_path().parent / "ni-f450-rates.toml"), "--autopilot", "ardupilot")
+    assert result.returncode == 1
+    assert ("FAIL yaw: the sampled closed loop (250 Hz, 1 sample delay, motor lag 0.03 s, through "
+            "the ardupilot rate loop at 250 Hz) is unstable") in result.stdout
+
+
+def test_a_saved_parameter_file_is_the_loop_certified(tmp_path):
+    params = tmp_path / "copter.parm"
+    params.write_text("ATC_RAT_RLL_P,0.135\nATC_RAT_YAW_P,0.18\nSCHED_LOOP_RATE,400\n")
+    result = check(str(default_config_path().parent / "ni-f450-ardupilot.toml"),
+                   "--autopilot-params", str(params), "--json")
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads(result.stdout)
+    assert report["output_mode"] == "rates" and report["rate_loop"]["flavour"] == "ardupilot"
+    assert report["rate_loop"]["rate_hz"] == 400.0 and report["rate_loop_ticks"] == 2
+    assert report["rate_loop"]["sources"]["ATC_RAT_YAW_P"] == "file"
+    assert report["rate_loop"]["sources"]["ATC_RAT_PIT_P"] == "default"
+    text = check(str(default_config_path().parent / "ni-f450-ardupilot.toml"),
+                 "--autopilot-params", str(params)).stdout
+    assert "modelled at 500 Hz (2 autopilot tick(s) per loop period; the vehicle's 400 Hz rounded)" in text
+    assert "3 of 26 parameters from the file; defaults for ATC_ANG_PIT_P" in text
+
+
+def test_a_parameter_file_of_the_other_autopilot_is_a_config_error(tmp_path):
+    params = tmp_path / "vehicle.params"
+    params.write_text("1\t1\tMC_ROLLRATE_P\t0.15\t9\n")
+    result = check(str(default_config_path()), "--autopilot-params", str(params), "--autopilot",
+                   "ardupilot")
+    assert result.returncode == 2
+    assert "--autopilot = 'ardupilot': expected px4 (the file holds px4 parameters)" in result.stderr
 
 
 def test_uncertified_gains_exit_1_and_name_the_failure(tmp_path):

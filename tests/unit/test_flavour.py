@@ -7,6 +7,7 @@ ArduCopter's acceptance is checked with the SITL's independent model of its rule
 
 import itertools
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -15,7 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.config import OutputConfig, default_config_path, load_config
 from ni_mav.control.angles import euler_to_quaternion
-from ni_mav.errors import ConfigError
+from ni_mav.errors import CertificateError, ConfigError
 from ni_mav.modes import PX4_HOLD, PX4_OFFBOARD, ArduCopterMode, px4_custom_mode
 from ni_mav.service.ardupilot import thrust as apt
 from ni_mav.service.ardupilot.target import (IGNORE_ATTITUDE, IGNORE_THRUST, attitude_target_fields,
@@ -309,10 +310,10 @@ def test_px4_custom_mode_helpers_agree_with_the_flavour():
 
 
 # ----------------------------------------------------------------------------- config and encoder
-def write_config(tmp_path, autopilot: str, mode: str):
-    text = default_config_path().read_text()
+def write_config(tmp_path, autopilot: str, mode: str, base: str | None = None):
+    text = (default_config_path() if base is None else default_config_path().parent / base).read_text()
     text = text.replace('autopilot = "auto"', f'autopilot = "{autopilot}"', 1)
-    text = text.replace('\nmode = "auto"', f'\nmode = "{mode}"', 1)     # [output] mode
+    text = re.sub(r'\nmode = "(auto|rates)"', f'\nmode = "{mode}"', text, count=1)   # [output] mode
     path = tmp_path / "ni.toml"
     path.write_text(text.replace('file = "airframes/f450.toml"',
                                  f'file = "{default_config_path().parent / "airframes/f450.toml"}"'))
@@ -325,13 +326,26 @@ def write_config(tmp_path, autopilot: str, mode: str):
     ("ardupilot", "auto", False),                               # output auto: rates there
 ])
 def test_config_refuses_actuator_output_for_ardupilot(tmp_path, autopilot, mode, refused):
-    path = write_config(tmp_path, autopilot, mode)
+    # ArduPilot in rates: the gains certified on ArduCopter's rate loop (the default config's are
+    # not: test_the_torque_loop_gains_are_refused_on_ardupilots_rate_loop below).
+    rates_on_ardupilot = autopilot == "ardupilot" and mode in ("rates", "auto")
+    path = write_config(tmp_path, autopilot, mode,
+                        "ni-f450-ardupilot.toml" if rates_on_ardupilot else None)
     if not refused:
         assert load_config(path).output.mode == mode
         return
     with pytest.raises(ConfigError) as caught:
         load_config(path)
     assert caught.value.key == "[output] mode" and str(path) in str(caught.value)
+
+
+def test_the_torque_loop_gains_are_refused_on_ardupilots_rate_loop(tmp_path):
+    """The default config flies rates on ArduPilot ("auto"): its gains fail ArduCopter's default
+    yaw loop, so naming ArduPilot in it is refused at load, with the certificate's reason."""
+    for mode in ("rates", "auto"):
+        with pytest.raises(CertificateError, match=r"yaw: the sampled closed loop .* through the "
+                                                   r"ardupilot rate loop at 250 Hz\) is unstable"):
+            load_config(write_config(tmp_path, "ardupilot", mode))
 
 
 def test_default_config_has_the_ardupilot_keys():
