@@ -40,6 +40,15 @@ def default_config_path() -> Path:
     return Path(str(resources.files("ni_mav.configs").joinpath("ni-f450.toml")))
 
 
+#: The shipped rates-mode configs, each certified on its autopilot's default rate loop.
+RATES_CONFIG_NAMES = {"px4": "ni-f450-rates.toml", "ardupilot": "ni-f450-ardupilot.toml"}
+
+
+def rates_config_path(autopilot: str) -> Path:
+    """Path of the installed rates-mode config for ``autopilot`` ("px4" or "ardupilot")."""
+    return Path(str(resources.files("ni_mav.configs").joinpath(RATES_CONFIG_NAMES[autopilot])))
+
+
 def default_airframe_path() -> Path:
     """Path of the installed default airframe ``airframes/f450.toml``."""
     return Path(str(resources.files("ni_mav.configs").joinpath("airframes/f450.toml")))

@@ -18,12 +18,11 @@ import numpy as np
 
 from ni_mav.analysis.certificate import certify
 from ni_mav.analysis.rate_loop import RateLoop
+from ni_mav.config import RATES_CONFIG_NAMES
 from ni_mav.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
-#: The shipped rates-mode configs, certified on each autopilot's default rate loop.
-RATES_CONFIGS = {"px4": "configs/ni-f450-rates.toml", "ardupilot": "configs/ni-f450-ardupilot.toml"}
 
 
 def describe_reading(loop: RateLoop) -> str:
@@ -77,8 +76,8 @@ def check_rates_gains(config, airframe, loop: RateLoop, rate_p) -> None:
                       f"/{list(config.controller.phi)}",
                       f"gains certified through the vehicle's rate loop ({failures}). "
                       f"`ni-mav check CONFIG --autopilot-params FILE` with the vehicle's saved "
-                      f"parameters shows the loop; {RATES_CONFIGS[loop.flavour]} is certified on "
+                      f"parameters shows the loop; configs/{RATES_CONFIG_NAMES[loop.flavour]} is certified on "
                       f"{'PX4' if loop.flavour == 'px4' else 'ArduCopter'}'s default rate loop")
 
 
-__all__ = ["RATES_CONFIGS", "check_rates_gains", "describe_reading", "encoder_rate_p"]
+__all__ = ["check_rates_gains", "describe_reading", "encoder_rate_p"]

@@ -46,11 +46,12 @@ def fly(config, connect: str, until: Callable[[NiMavService], bool] | None = Non
         log_dir=None, service: NiMavService | None = None) -> Flight:
     """Run a service against ``connect`` until ``until(service)`` holds or ``timeout`` [s] passes.
 
-    The service then hands back and stops, exactly as on SIGTERM. Returns a :class:`Flight`.
+    The service then hands back and stops, exactly as on SIGTERM; a service that stops by itself
+    (a refusal, a failed task) ends the flight at once. Returns a :class:`Flight`.
     """
     service = service or NiMavService(config, connect=connect, log_dir=log_dir)
 
-    async def supervise() -> str:
+    async def supervise(run: asyncio.Task) -> str:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout
         while loop.time() < deadline:
@@ -59,11 +60,13 @@ def fly(config, connect: str, until: Callable[[NiMavService], bool] | None = Non
                 on_poll(service)
             if until is not None and until(service):
                 return "condition met"
+            if run.done():
+                return "the service stopped by itself"
         return f"timeout {timeout:g} s"
 
     async def main() -> tuple[ServiceReport, str]:
         run = asyncio.create_task(service.run())
-        reason = await supervise()
+        reason = await supervise(run)
         service.request_stop(reason)
         return await run, reason
 

@@ -12,7 +12,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ni_mav.config import default_config_path, load_config
+from ni_mav.config import default_config_path, load_config, rates_config_path
 from ni_mav.service.testing import engaged_for, fly
 from sitl.testing import mavlink_client, running_sitl
 
@@ -23,7 +23,9 @@ DEFAULT = load_config(default_config_path())
 
 def fly_with_a_gcs(autopilot: str, seconds: float):
     """Fly ``seconds`` while a ground station on the SITL's other link beats at 1 Hz."""
-    config = DEFAULT                    # [output] mode = "auto"
+    # [output] mode = "auto"; on ArduPilot (rates) with the gains certified on its rate loop
+    config = DEFAULT if autopilot == "px4" else DEFAULT.with_overrides(
+        controller=load_config(rates_config_path("ardupilot")).controller)
     with running_sitl(autopilot=autopilot, truth_log=False) as vehicle:
         gcs = mavlink_client(vehicle.gcs_url)
         assert gcs.wait_heartbeat(timeout=10) is not None

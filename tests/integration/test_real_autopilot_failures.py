@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from ni_mav.config import default_config_path, load_config
+from ni_mav.config import default_config_path, load_config, rates_config_path
 from ni_mav.modes import PX4_OFFBOARD
 from ni_mav.records import FLUSH_INTERVAL_S, read_loop_csv
 from ni_mav.service.states import State
@@ -38,6 +38,8 @@ from sitl.testing import mavlink_client, running_sitl
 pytestmark = pytest.mark.integration
 
 DEFAULT = load_config(default_config_path())
+#: The gains certified on ArduCopter's rate loop (the default config's are refused there).
+ARDUPILOT_CONTROLLER = load_config(rates_config_path("ardupilot")).controller
 GUIDED_NOGPS, BRAKE, ALT_HOLD = 20, 17, 2
 #: Body-rate gains for rates mode (as tests/integration/test_service_ardupilot.py).
 RATES_CONTROLLER = """kp = [6.0, 6.0, 1.2]
@@ -51,7 +53,7 @@ def config_file(tmp_path: Path, output_mode: str, script=(), extra: dict | None 
     text = default_config_path().read_text()
     text = text.replace('file = "airframes/f450.toml"',
                         f'file = "{default_config_path().parent / "airframes" / "f450.toml"}"')
-    text = text.replace('mode = "actuator"', f'mode = "{output_mode}"')
+    text = text.replace('\nmode = "auto"', f'\nmode = "{output_mode}"', 1)     # [output] mode
     if output_mode == "rates":
         start = text.index("kp = [")
         end = text.index("allow_uncertified = false")
@@ -155,7 +157,7 @@ def test_ardupilot_sigterm_hand_back_holds_height_without_a_pilot(tmp_path, rece
                                                                   handoff, holds):
     mode = None if handoff == "auto" else ALT_HOLD
     config = DEFAULT.with_overrides(
-        output=replace(DEFAULT.output, mode="rates"),
+        output=replace(DEFAULT.output, mode="rates"), controller=ARDUPILOT_CONTROLLER,
         safety=replace(DEFAULT.safety, ardupilot_handoff_mode=mode))
     with running_sitl(autopilot="ardupilot",
                       params={"SITL_RC_PRESENT": receiver, "SITL_RC_THROTTLE": throttle},

@@ -32,7 +32,11 @@ pytestmark = pytest.mark.integration
 
 DEFAULT = load_config(default_config_path())
 #: Gains for body-rate set-points (the autopilot's gyro rate loop adds damping), as for PX4.
-RATES_GAINS = dict(kp=(6.0, 6.0, 1.2), gamma=(65.0, 65.0, 10.0), phi=(0.77, 0.77, 5.0))
+#: The body-rate gains certified on ArduCopter's default rate loop (configs/ni-f450-ardupilot.toml;
+#: PX4's certifies them too). Yaw is soft there: a stiffer yaw law limit-cycles on ArduCopter.
+ARDUPILOT_CONTROLLER = load_config(default_config_path().parent / "ni-f450-ardupilot.toml").controller
+RATES_GAINS = dict(kp=ARDUPILOT_CONTROLLER.kp, gamma=tuple(np.diag(ARDUPILOT_CONTROLLER.gamma_matrix)),
+                   phi=ARDUPILOT_CONTROLLER.phi)
 STEP = math.radians(20.0)
 STEP_AT = 1.0          # s after engagement
 HOLD_FOR = 4.0         # s of the step measured

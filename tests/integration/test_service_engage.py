@@ -12,7 +12,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from ni_mav.config import default_config_path, load_config
+from ni_mav.config import default_config_path, load_config, rates_config_path
 from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.modes import Px4AutoSubMode, Px4MainMode
 from ni_mav.records import read_loop_csv
@@ -140,7 +140,7 @@ def test_ardupilot_engages_in_guided_nogps_and_hands_back_to_brake(tmp_path):
     """ArduCopter ignores SET_ACTUATOR_CONTROL_TARGET: fly body rates, in GUIDED_NOGPS. With the
     SITL's throttle low (as ArduPilot's own SITL) and a position estimate, "auto" hands back to
     BRAKE, which holds without a pilot."""
-    config = CONFIG.with_overrides(output=replace(CONFIG.output, mode="rates"))
+    config = load_config(rates_config_path("ardupilot"))
     with running_sitl(autopilot="ardupilot", truth_log=tmp_path / "truth.npz") as vehicle:
         flight = fly(config, vehicle.companion_url, timeout=40, until=lambda s: engaged_for(s) > 2.0)
     assert flight.reason == "condition met", flight.service.machine.history

@@ -193,11 +193,10 @@ def test_px4_altitude_mode_holds_a_heavier_vehicle_within_half_a_metre(tmp_path)
     assert change < 0.5
 
 
-#: Gains for body-rate set-points, as in test_service_ardupilot.py.
-RATES_GAINS = dict(kp=(6.0, 6.0, 1.2), gamma=((65.0, 0, 0), (0, 65.0, 0), (0, 0, 10.0)),
-                   phi=(0.77, 0.77, 5.0))
+#: ArduPilot's body-rate gains: the shipped config certified on ArduCopter's rate loop.
 RATES_STEPS = dict(output=replace(DEFAULT.output, mode="rates"),
-                   controller=replace(DEFAULT.controller, **RATES_GAINS))
+                   controller=load_config(default_config_path().parent /
+                                          "ni-f450-ardupilot.toml").controller)
 
 
 def test_ardupilot_thrust_semantics_hover_uses_mot_thst_hover(tmp_path, caplog):

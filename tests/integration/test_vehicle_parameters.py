@@ -13,7 +13,7 @@ from dataclasses import replace
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from ni_mav.config import default_config_path, load_config
+from ni_mav.config import default_config_path, load_config, rates_config_path
 from ni_mav.service.states import State
 from ni_mav.service.testing import engaged_for, fly
 from sitl.testing import mavlink_client, running_sitl, wait_message
@@ -22,6 +22,8 @@ pytestmark = pytest.mark.integration
 
 DEFAULT = load_config(default_config_path())
 RATES = DEFAULT.with_overrides(output=replace(DEFAULT.output, mode="rates"))
+#: ArduPilot flies rates with the gains certified on its rate loop (the default config's are not).
+ARDUPILOT = load_config(rates_config_path("ardupilot"))
 START_TO_ACTIVE_S = 2.0
 
 
@@ -56,7 +58,7 @@ def test_ardupilot_renamed_parameters_and_rate_gains_are_read(version, speed_lin
         with running_sitl(autopilot="ardupilot", truth_log=False,
                           params={"ATC_RAT_YAW_P": 0.3},
                           extra_args=["--ardupilot-version", version]) as vehicle:
-            flight = fly(RATES, vehicle.companion_url, timeout=20,
+            flight = fly(ARDUPILOT, vehicle.companion_url, timeout=20,
                          until=lambda s: engaged_for(s) > 0.5)
     assert flight.reason == "condition met", flight.service.machine.history
     text = caplog.text
@@ -102,7 +104,9 @@ def test_auto_output_mode_follows_the_autopilot(autopilot, args, flown, caplog):
     assert DEFAULT.output.mode == "auto"
     with caplog.at_level("INFO"):
         with running_sitl(autopilot=autopilot, truth_log=False, extra_args=args) as vehicle:
-            flight = fly(DEFAULT, vehicle.companion_url, timeout=20,
+            config = DEFAULT if autopilot == "px4" else DEFAULT.with_overrides(
+                controller=ARDUPILOT.controller)        # "auto" flies rates on ArduPilot
+            flight = fly(config, vehicle.companion_url, timeout=20,
                          until=lambda s: engaged_for(s) > 0.5)
     assert flight.reason == "condition met", flight.service.machine.history
     assert f'[output] mode = "auto": {flown} (' in caplog.text

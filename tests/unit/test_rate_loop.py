@@ -4,7 +4,6 @@ SITL flies), and the rates-mode sampled loop behaves as a closed loop should."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from ni_mav.analysis.rate_loop import (RateLoop, _AutopilotModel, default_rate_loop,
                                        rates_sampled_loop, substeps)

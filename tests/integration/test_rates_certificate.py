@@ -1,0 +1,101 @@
+"""Rates mode over real UDP: the service certifies its gains through the rate loop the vehicle
+reports, and what the certificate refuses is what misbehaves in flight.
+
+ArduCopter's default yaw loop on the F450 is lightly damped; the PX4 rates gains' yaw (kp 1.2)
+drives it unstable. The certificate says so from the parameters the SITL reports, and the flight
+shows the limit cycle; the ArduPilot config's gains are certified and settle. On PX4 the
+service reads ``MC_*RATE_K`` and divides by ``K P``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ni_mav.config import ScriptStep, default_config_path, load_config
+from ni_mav.errors import ConfigError
+from ni_mav.service.states import State
+from ni_mav.service.testing import engaged_for, fly
+from sitl.testing import running_sitl
+
+pytestmark = pytest.mark.integration
+
+CONFIGS = default_config_path().parent
+YAW_STEP = math.radians(20.0)
+STEP_AT, FLY_FOR = 1.0, 9.0          # s after engagement: the step, the end of the flight
+#: From this long after the step the yaw must have settled (the certified gains settle in ~5 s).
+SETTLED_AFTER = 6.0
+
+
+def yaw_step_config(path, allow_uncertified: bool = False):
+    """``path``'s gains and output mode, a 20 deg yaw step 1 s after engagement."""
+    config = load_config(path, certify=False)
+    reference = replace(config.reference, mode="script",
+                        script=(ScriptStep(0.0, (0.0, 0.0, 0.0)),
+                                ScriptStep(STEP_AT, (0.0, 0.0, YAW_STEP))))
+    controller = replace(config.controller, allow_uncertified=allow_uncertified)
+    return config.with_overrides(reference=reference, controller=controller)
+
+
+def fly_yaw_step(tmp_path, config, autopilot: str, caplog):
+    truth = tmp_path / "truth.npz"
+    with caplog.at_level("INFO"):
+        with running_sitl(autopilot=autopilot, truth_log=truth) as vehicle:
+            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=30,
+                         until=lambda s: engaged_for(s) > FLY_FOR)
+    assert flight.reason == "condition met", flight.service.machine.history
+    data = np.load(truth)
+    t = data["time_boot_ms"].ravel() / 1000.0
+    yaw = np.unwrap(data["euler"][:, 2])
+    late = t >= t[-1] - (FLY_FOR - STEP_AT - SETTLED_AFTER)
+    return flight, float(np.degrees(np.ptp(yaw[late])))
+
+
+def test_px4_rates_yaw_gains_limit_cycle_on_ardupilot_and_the_certificate_says_so(tmp_path, caplog):
+    config = yaw_step_config(CONFIGS / "ni-f450-rates.toml", allow_uncertified=True)
+    flight, swing = fly_yaw_step(tmp_path, config, "ardupilot", caplog)
+    print(f"measured: ArduCopter SITL, yaw kp 1.2 (ni-f450-rates.toml): yaw swings {swing:.1f} deg "
+          f"peak to peak {SETTLED_AFTER:g} s after a 20 deg step")
+    assert "26 of 26 read" in caplog.text                      # the whole loop from the vehicle
+    assert "!!! rates mode: the gains are NOT certified through the vehicle's rate loop (yaw:" \
+        in caplog.text
+    assert swing > 10.0                                        # a limit cycle, not a settled step
+
+
+def test_the_ardupilot_config_is_certified_there_and_settles(tmp_path, caplog):
+    config = yaw_step_config(CONFIGS / "ni-f450-ardupilot.toml")
+    flight, swing = fly_yaw_step(tmp_path, config, "ardupilot", caplog)
+    print(f"measured: ArduCopter SITL, ni-f450-ardupilot.toml: yaw swings {swing:.2f} deg peak to "
+          f"peak {SETTLED_AFTER:g} s after a 20 deg step")
+    assert "rates mode: the gains are certified through the vehicle's rate loop" in caplog.text
+    assert swing < 1.0
+
+
+def test_uncertified_gains_are_refused_before_anything_engages(tmp_path, caplog):
+    """The default config's torque-loop gains flown as rates on ArduPilot: refused at configure."""
+    config = load_config(default_config_path())
+    with caplog.at_level("INFO"):
+        with running_sitl(autopilot="ardupilot", truth_log=False) as vehicle:
+            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=20)
+    assert flight.reason == "the service stopped by itself"
+    error = flight.service.error
+    assert isinstance(error, ConfigError) and "certified through the vehicle's rate loop" in str(error)
+    assert "configs/ni-f450-ardupilot.toml" in str(error) and "yaw" in str(error)
+    assert all(t.new is not State.ACTIVE for t in flight.service.machine.history)
+
+
+def test_px4_rate_k_is_read_and_divides_the_rate_set_points(tmp_path, caplog):
+    config = load_config(CONFIGS / "ni-f450-rates.toml")
+    with caplog.at_level("INFO"):
+        with running_sitl(truth_log=False, params={"MC_ROLLRATE_K": 0.5, "MC_YAWRATE_FF": 0.05},
+                          extra_args=["--px4-version", "1.15"]) as vehicle:
+            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=20,
+                         until=lambda s: engaged_for(s) > 0.5)
+    assert flight.reason == "condition met", flight.service.machine.history
+    assert "K 0.5/1/1, FF 0/0/0.05" in caplog.text and "18 of 18 read" in caplog.text
+    assert "the encoder divides by K P = 0.075/0.15/0.2" in caplog.text
+    assert tuple(flight.service.encoder.rate_p) == pytest.approx((0.075, 0.15, 0.2), rel=1e-6)
+    assert "rates mode: the gains are certified through the vehicle's rate loop" in caplog.text
