@@ -90,7 +90,8 @@ def test_uncertified_gains_are_refused_before_anything_engages(tmp_path, caplog)
 def test_px4_rate_k_is_read_and_divides_the_rate_set_points(tmp_path, caplog):
     config = load_config(CONFIGS / "ni-f450-rates.toml")
     with caplog.at_level("INFO"):
-        with running_sitl(truth_log=False, params={"MC_ROLLRATE_K": 0.5, "MC_YAWRATE_FF": 0.05},
+        with running_sitl(truth_log=False, params={"COM_RCL_EXCEPT": 4, "MC_ROLLRATE_K": 0.5,
+                                                  "MC_YAWRATE_FF": 0.05},
                           extra_args=["--px4-version", "1.15"]) as vehicle:
             flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=20,
                          until=lambda s: engaged_for(s) > 0.5)

@@ -500,3 +500,18 @@ def test_command_line_and_config_select_the_flavour(tmp_path):
     command = sitl_command(1, 2, autopilot="ardupilot")
     assert command[command.index("--autopilot") + 1] == "ardupilot"
     assert "--autopilot" not in sitl_command(1, 2)
+
+
+def test_the_rate_loop_filters_and_feed_forward_are_live(base_config):
+    """``ATC_RAT_*_FF/FLTT/FLTE/FLTD`` and ``INS_GYRO_FILTER`` rebuild the rate loop, as the gains."""
+    sim = make_sim(base_config)
+    params, before = sim.autopilot.params, sim.autopilot.cascade
+    assert params["INS_GYRO_FILTER"] == 20 and params["ATC_RAT_YAW_FLTE"] == pytest.approx(2.5)
+    assert params.set("ATC_RAT_YAW_FF", 0.1) and params.set("ATC_RAT_RLL_FLTE", 5.0)
+    rate = sim.autopilot.cascade.rate_control
+    assert sim.autopilot.cascade is not before
+    assert rate.gain_ff.tolist() == pytest.approx([0.0, 0.0, 0.1])
+    dt = rate.period
+    assert rate.alpha_error[0] == pytest.approx(dt / (dt + 1.0 / (2.0 * np.pi * 5.0)))
+    assert params.set("INS_GYRO_FILTER", 40)
+    assert sim.autopilot.cascade.gyro_filter.b is not None

@@ -442,3 +442,16 @@ def test_reboot_fault_with_down_time_silences_the_vehicle_then_restarts_its_cloc
     assert sim.reboots == 1
     assert sim.autopilot.time_boot_ms(sim.time) == pytest.approx(200, abs=2)
     assert sim.autopilot.armed and abs(sim.state.position[2] + 10.0) < 0.2   # held meanwhile
+
+
+def test_the_rate_loop_parameters_are_live_and_k_scales_p_i_d(airframe):
+    """``MC_*RATE_P/I/D/K/FF`` rebuild the rate loop (PX4's ``parameters_updated``); the
+    IMU parameters say what the SITL's loop is (unfiltered gyro, 30 Hz D filter, 250 Hz)."""
+    autopilot = make_autopilot(airframe)
+    assert autopilot.params["IMU_GYRO_CUTOFF"] == 0.0 and autopilot.params["IMU_DGYRO_CUTOFF"] == 30.0
+    assert autopilot.params["IMU_GYRO_RATEMAX"] == 250
+    assert autopilot.params.set("MC_ROLLRATE_K", 0.5) and autopilot.params.set("MC_YAWRATE_FF", 0.05)
+    rate = autopilot.cascade.rate_control
+    assert rate.gain_p[0] == pytest.approx(0.075) and rate.gain_i[0] == pytest.approx(0.1)
+    assert rate.gain_d[0] == pytest.approx(0.0015) and rate.gain_p[1] == pytest.approx(0.15)
+    assert rate.gain_ff.tolist() == pytest.approx([0.0, 0.0, 0.05])
