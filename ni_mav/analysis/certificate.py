@@ -184,6 +184,8 @@ class CertificateReport:
     rate_loop: dict | None = None
     #: Autopilot ticks per loop period in the rates model (its rate, as modelled, is this x rate_hz).
     rate_loop_ticks: int = 0
+    #: Whether the step responses were predicted (the service's configure-time check skips them).
+    predict_steps: bool = True
     axes: list[AxisCertificate] = field(default_factory=list)
     loops: list[LoopAnalysis] = field(default_factory=list)
     source: str = ""
@@ -211,7 +213,7 @@ def _jsonable(value):
 
 # ---------------------------------------------------------------------------------- entry points
 def certify(config, rate_loop: RateLoop | None = None, service_rate_p=None,
-            effectiveness=None) -> CertificateReport:
+            effectiveness=None, predict_steps: bool = True) -> CertificateReport:
     """Certify the gains of a :class:`ni_mav.config.Config` against its airframe and loop rate.
 
     The loop certified is the one its ``[output] mode`` closes (:func:`certified_rate_loop`):
@@ -220,7 +222,8 @@ def certify(config, rate_loop: RateLoop | None = None, service_rate_p=None,
     rate-loop P the service divides by (default: the rate loop's own P). ``effectiveness`` is
     the torque per unit of the autopilot's normalised torque [N m] (default: the airframe file's
     frame in that autopilot's mixer units, :meth:`ni_mav.airframe.Airframe.for_autopilot`; the
-    service passes the table the vehicle reported).
+    service passes the table the vehicle reported). ``predict_steps=False`` skips the step
+    predictions (informative; the verdict does not depend on them).
     """
     controller, airframe = config.controller, config.airframe
     rate_loop = certified_rate_loop(config, rate_loop)
@@ -232,7 +235,7 @@ def certify(config, rate_loop: RateLoop | None = None, service_rate_p=None,
                          discretisation=controller.discretisation,
                          torque_limit=controller.torque_limit, source=str(config.source),
                          ki=controller.ki, rate_loop=rate_loop, effectiveness=effectiveness,
-                         service_rate_p=service_rate_p)
+                         service_rate_p=service_rate_p, predict_steps=predict_steps)
 
 
 def sampled_radii(config, rate_loop: RateLoop | None = None) -> dict[str, float]:
@@ -278,7 +281,8 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
                   discretisation: str = "zoh", torque_limit=None, step_deg: float = STEP_DEG,
                   informative_latency_s: float = SENSOR_LATENCY_S,
                   source: str = "", ki=None, rate_loop: RateLoop | None = None,
-                  effectiveness=None, service_rate_p=None) -> CertificateReport:
+                  effectiveness=None, service_rate_p=None,
+                  predict_steps: bool = True) -> CertificateReport:
     """Certify raw NI gains (no config file needed; the tuner and the tests use this).
 
     Parameters
@@ -321,6 +325,8 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         ``rate_loop``.
     service_rate_p : array_like, shape (3,), optional
         The rate-loop P the service's rates encoder divides by (default ``rate_loop``'s ``K P``).
+    predict_steps : bool
+        Predict the 20 deg steps (informative; False skips them, the verdict is the same).
 
     Returns
     -------
@@ -339,7 +345,7 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         informative_latency_s=float(informative_latency_s),
         motor_time_constant=float(motor_time_constant), inertia=inertia_v.tolist(),
         ki=[0.0, 0.0, 0.0] if ki is None else np.broadcast_to(np.asarray(ki, float), (3,)).tolist(),
-        step_deg=float(step_deg), source=source)
+        step_deg=float(step_deg), source=source, predict_steps=bool(predict_steps))
     build = _loop_builder(rate_loop, effectiveness, rate_hz, service_rate_p)
     if rate_loop is not None:
         report.output_mode, report.rate_loop = "rates", _rate_loop_dict(rate_loop)
@@ -485,9 +491,8 @@ def _analyse_loop(report, build, name, kp, gamma_m, phi, group, limit) -> LoopAn
     latency = report.extra_latency_s + report.informative_latency_s
     ki = np.asarray(report.ki, dtype=float)[group]
     nominal = build(*gain_args, report.delay_samples, report.extra_latency_s,
-                                  report.discretisation, ki)
-    delayed = build(*gain_args, report.delay_samples, latency,
-                                  report.discretisation, ki)
+                    report.discretisation, ki)
+    delayed = build(*gain_args, report.delay_samples, latency, report.discretisation, ki)
     z = nominal.poles()
     s = equivalent_s_poles(z, nominal.period)
     z_late = delayed.poles()
@@ -509,7 +514,8 @@ def _analyse_loop(report, build, name, kp, gamma_m, phi, group, limit) -> LoopAn
         report.warnings.append(
             f"{name}: with {report.informative_latency_s * 1000:g} ms of extra latency the sampled "
             f"loop is unstable (max |z| = {analysis.latency_radius:.4f}); informative only")
-    _predict_steps(report, group, nominal, delayed, limit, analysis)
+    if report.predict_steps:
+        _predict_steps(report, group, nominal, delayed, limit, analysis)
     return analysis
 
 

@@ -59,7 +59,7 @@ def check_rates_gains(config, airframe, loop: RateLoop, rate_p) -> None:
     ni_mav.errors.ConfigError
         The gains are not certified through the vehicle's loop and ``allow_uncertified`` is off.
     """
-    report = certify(config, loop, service_rate_p=rate_p,
+    report = certify(config, loop, service_rate_p=rate_p, predict_steps=False,
                      effectiveness=np.diag(airframe.control_effectiveness))
     radius = max(analysis.sampled_radius for analysis in report.loops) if report.loops else np.nan
     if report.certified:

@@ -1,20 +1,41 @@
-"""``ni-mav check``: exit codes 0/1/2, the readable report and --json, run as a real process."""
+"""``ni-mav check``: exit codes 0/1/2, the readable report and --json.
+
+The default config's check and the usage error run as real processes (the entry point, exit
+codes); the rest call the same ``ni_mav.cli.main`` in this process, which saves a second of
+imports per case."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
+
+
+from ni_mav.cli import main
 
 from ni_mav.config import default_airframe_path, default_config_path
 
 GOOD = {"kp": [31.0, 31.0, 14.6], "gamma": [3392.0, 3392.0, 1150.0], "phi": [0.03396, 0.03396, 0.0721]}
 
 
-def check(*args: str) -> subprocess.CompletedProcess:
+def check_process(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ni_mav", "check", *args], capture_output=True,
                           text=True, timeout=120)
+
+
+def check(*args: str) -> SimpleNamespace:
+    """``ni-mav check ARGS`` in this process: exit code, stdout and stderr as a process has them."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(["check", *args])
+        except SystemExit as exit_:                        # argparse's usage errors
+            code = exit_.code
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def write_config(directory: Path, controller: dict, extra: str = "") -> Path:
@@ -26,7 +47,7 @@ def write_config(directory: Path, controller: dict, extra: str = "") -> Path:
 
 
 def test_default_config_is_certified():
-    result = check(str(default_config_path()))
+    result = check_process(str(default_config_path()))
     assert result.returncode == 0, result.stdout + result.stderr
     out = result.stdout
     assert "verdict: CERTIFIED" in out
@@ -160,5 +181,5 @@ def test_help_teaches_what_is_checked():
 
 
 def test_bad_usage_exits_2():
-    result = check()
+    result = check_process()
     assert result.returncode == 2 and "config" in result.stderr
