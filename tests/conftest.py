@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import ni_mav  # noqa: F401  (first: one BLAS thread, set before numpy is imported)
+
 import pytest
 from hypothesis import HealthCheck, settings
 
