@@ -131,8 +131,61 @@ def axis_filter(gamma, phi, period: float, method: str) -> DiscreteFilter:
     return discretise_filter(gamma_m, phi, period, method)
 
 
+class ProbedLoop:
+    """A linear sampled loop known by two methods, ``torque(x, r)`` (the command at this sample)
+    and ``advance(x, r, tau)`` (the state one period later), and its ``states`` and ``axes``.
+
+    Its matrices are obtained by probing those methods with unit vectors (both are linear), so
+    the linear closed loop and any simulation of the methods (the clipped step predictions)
+    cannot disagree. :class:`SampledLoop` and :class:`ni_mav.analysis.rate_loop.RatesSampledLoop`
+    are both; each carries the NI law's ``kp`` and ``ki`` and its plant's ``plant_a``.
+    """
+
+    @property
+    def axes(self) -> int:
+        """Number of axes m."""
+        return self.kp.size
+
+    @property
+    def plant_states(self) -> int:
+        """Number of plant states (2m, or 3m with motor lag)."""
+        return self.plant_a.shape[0]
+
+    @property
+    def integrates(self) -> bool:
+        """Whether the loop has the integral term (some ``ki > 0``)."""
+        return self.ki is not None and bool(np.any(self.ki > 0.0))
+
+    def matrices(self) -> dict[str, np.ndarray]:
+        """``F, G`` (torque: ``tau = F x + G r``) and ``P, R, E`` (advance:
+        ``x+ = P x + R r + E tau``)."""
+        n, m = self.states, self.axes
+        zx, zr, zt = np.zeros(n), np.zeros(m), np.zeros(m)
+        return {
+            "F": np.column_stack([self.torque(col, zr) for col in np.eye(n)]),
+            "G": np.column_stack([self.torque(zx, col) for col in np.eye(m)]),
+            "P": np.column_stack([self.advance(col, zr, zt) for col in np.eye(n)]),
+            "R": np.column_stack([self.advance(zx, col, zt) for col in np.eye(m)]),
+            "E": np.column_stack([self.advance(zx, zr, col) for col in np.eye(m)]),
+        }
+
+    def closed_loop(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear closed loop ``(A, B)``: ``x+ = A x + B r`` (no clipping)."""
+        mats = self.matrices()
+        return mats["P"] + mats["E"] @ mats["F"], mats["R"] + mats["E"] @ mats["G"]
+
+    def poles(self) -> np.ndarray:
+        """Closed-loop eigenvalues z (stable iff all ``|z| < 1``), sorted by decreasing ``|z|``."""
+        z = np.linalg.eigvals(self.closed_loop()[0])
+        return z[np.argsort(-np.abs(z), kind="stable")]
+
+    def spectral_radius(self) -> float:
+        """Largest ``|z|`` of the closed loop (< 1 means stable)."""
+        return float(np.max(np.abs(self.poles())))
+
+
 @dataclass(frozen=True)
-class SampledLoop:
+class SampledLoop(ProbedLoop):
     """The sampled NI loop of ``m`` axes: plant, hold, input delay and the controller's filter.
 
     State ``x = [plant (2m or 3m), past torque commands (L blocks of m), filter state (m),
@@ -166,21 +219,6 @@ class SampledLoop:
     delay_whole: int
     held: int
     ki: np.ndarray | None = None
-
-    @property
-    def axes(self) -> int:
-        """Number of axes m."""
-        return self.kp.size
-
-    @property
-    def plant_states(self) -> int:
-        """Number of plant states (2m, or 3m with motor lag)."""
-        return self.plant_a.shape[0]
-
-    @property
-    def integrates(self) -> bool:
-        """Whether the loop has the integral term (some ``ki > 0``)."""
-        return self.ki is not None and bool(np.any(self.ki > 0.0))
 
     @property
     def states(self) -> int:
@@ -220,32 +258,6 @@ class SampledLoop:
             # Axes with ki = 0 keep z at 0 (no marginal pole at z = 1 for them).
             parts.append(np.where(self.ki > 0.0, ctrl[m:] + self.period * error, 0.0))
         return np.concatenate(parts)
-
-    def matrices(self) -> dict[str, np.ndarray]:
-        """``F, G`` (torque) and ``P, R, E`` (advance) of the class docstring."""
-        n, m = self.states, self.axes
-        zx, zr, zt = np.zeros(n), np.zeros(m), np.zeros(m)
-        return {
-            "F": np.column_stack([self.torque(col, zr) for col in np.eye(n)]),
-            "G": np.column_stack([self.torque(zx, col) for col in np.eye(m)]),
-            "P": np.column_stack([self.advance(col, zr, zt) for col in np.eye(n)]),
-            "R": np.column_stack([self.advance(zx, col, zt) for col in np.eye(m)]),
-            "E": np.column_stack([self.advance(zx, zr, col) for col in np.eye(m)]),
-        }
-
-    def closed_loop(self) -> tuple[np.ndarray, np.ndarray]:
-        """Linear closed loop ``(A, B)``: ``x+ = A x + B r`` (no clipping)."""
-        mats = self.matrices()
-        return mats["P"] + mats["E"] @ mats["F"], mats["R"] + mats["E"] @ mats["G"]
-
-    def poles(self) -> np.ndarray:
-        """Closed-loop eigenvalues z (stable iff all ``|z| < 1``), sorted by decreasing ``|z|``."""
-        z = np.linalg.eigvals(self.closed_loop()[0])
-        return z[np.argsort(-np.abs(z), kind="stable")]
-
-    def spectral_radius(self) -> float:
-        """Largest ``|z|`` of the closed loop (< 1 means stable)."""
-        return float(np.max(np.abs(self.poles())))
 
 
 def sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,

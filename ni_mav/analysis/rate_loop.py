@@ -47,7 +47,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ni_mav.analysis.linear import _vector, axis_filter, plant_matrices, split_delay, _zoh, _matrix
+from ni_mav.analysis.linear import (ProbedLoop, _matrix, _vector, _zoh, axis_filter,
+                                   plant_matrices, split_delay)
 from ni_mav.control.px4_cascade import Biquad
 
 FLAVOURS = ("px4", "ardupilot")
@@ -247,7 +248,7 @@ def substeps(service_rate_hz: float, autopilot_rate_hz: float) -> int:
 
 
 @dataclass(frozen=True)
-class RatesSampledLoop:
+class RatesSampledLoop(ProbedLoop):
     """The sampled NI loop of ``m`` axes flying through the autopilot's rate loop (module docstring).
 
     State ``x = [plant (2m or 3m), past NI commands (L blocks of m), NI filter (m), NI integral
@@ -269,18 +270,6 @@ class RatesSampledLoop:
     rates_per_torque: np.ndarray
     torque_per_unit: np.ndarray
     autopilot: _AutopilotModel
-
-    @property
-    def axes(self) -> int:
-        return self.kp.size
-
-    @property
-    def plant_states(self) -> int:
-        return self.plant_a.shape[0]
-
-    @property
-    def integrates(self) -> bool:
-        return self.ki is not None and bool(np.any(self.ki > 0.0))
 
     @property
     def controller_states(self) -> int:
@@ -326,29 +315,6 @@ class RatesSampledLoop:
             parts.append(np.where(self.ki > 0.0, ctrl[m:] + self.period * error, 0.0))
         parts.append(autopilot)
         return np.concatenate(parts)
-
-    def matrices(self) -> dict[str, np.ndarray]:
-        """``F, G`` (torque) and ``P, R, E`` (advance), by probing the two linear methods."""
-        n, m = self.states, self.axes
-        zx, zr, zt = np.zeros(n), np.zeros(m), np.zeros(m)
-        return {
-            "F": np.column_stack([self.torque(col, zr) for col in np.eye(n)]),
-            "G": np.column_stack([self.torque(zx, col) for col in np.eye(m)]),
-            "P": np.column_stack([self.advance(col, zr, zt) for col in np.eye(n)]),
-            "R": np.column_stack([self.advance(zx, col, zt) for col in np.eye(m)]),
-            "E": np.column_stack([self.advance(zx, zr, col) for col in np.eye(m)]),
-        }
-
-    def closed_loop(self) -> tuple[np.ndarray, np.ndarray]:
-        mats = self.matrices()
-        return mats["P"] + mats["E"] @ mats["F"], mats["R"] + mats["E"] @ mats["G"]
-
-    def poles(self) -> np.ndarray:
-        z = np.linalg.eigvals(self.closed_loop()[0])
-        return z[np.argsort(-np.abs(z), kind="stable")]
-
-    def spectral_radius(self) -> float:
-        return float(np.max(np.abs(self.poles())))
 
 
 def rates_sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: float,
