@@ -123,14 +123,17 @@ class RateLoop:
         """One line for ``ni-mav check``."""
         def three(values):
             return "/".join(f"{v:g}" for v in values)
+
+        def cutoff(hz):
+            return f"{hz:g} Hz" if hz > 0 else "off"
         text = (f"{self.flavour} rate loop at {self.rate_hz:g} Hz: P {three(self.p)}, "
                 f"I {three(self.i)}, D {three(self.d)}")
         if self.flavour == "px4":
             text += (f", K {three(self.k)}, FF {three(self.ff)}, gyro LPF "
-                     f"{self.gyro_cutoff_hz:g} Hz, D LPF {self.dgyro_cutoff_hz:g} Hz")
+                     f"{cutoff(self.gyro_cutoff_hz)}, D LPF {cutoff(self.dgyro_cutoff_hz)}")
         else:
             text += (f", FF {three(self.ff)}, angle P {three(self.angle_p)}, gyro LPF "
-                     f"{self.gyro_cutoff_hz:g} Hz, FLTT {three(self.filter_target_hz)}, "
+                     f"{cutoff(self.gyro_cutoff_hz)}, FLTT {three(self.filter_target_hz)}, "
                      f"FLTE {three(self.filter_error_hz)}, FLTD {three(self.filter_derivative_hz)} Hz")
         return text
 

@@ -59,7 +59,7 @@ IMU_DGYRO_CUTOFF-filtered acceleration, FF, IMU_GYRO_CUTOFF, at IMU_GYRO_RATEMAX
 input_rate_bf_roll_pitch_yaw's attitude target and ATC_ANG_*_P, ATC_RAT_* P, I, D, FF and its
 FLTT/FLTE/FLTD filters, INS_GYRO_FILTER, at SCHED_LOOP_RATE), the mixer, the motors. Its gains
 are the autopilot's defaults (as the project's SITL emulates them: 250 Hz) for --autopilot
-(default: the config's [mavlink] autopilot, PX4 for "auto"), or those of a parameter file saved
+(default: the config's [link] autopilot, PX4 for "auto"), or those of a parameter file saved
 from the vehicle (--autopilot-params: QGroundControl .params or ArduPilot .parm; what the file
 lacks takes the autopilot's default, and the report says which). With [output] mode = "auto"
 the torque loop is certified and a summary of the rates loop on both autopilots' defaults
@@ -81,7 +81,7 @@ def add_parser(subparsers) -> None:
                         help="certify this loop instead of the config's [output] mode")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
                         help="rates mode: whose default rate loop (default: the config's "
-                             "[mavlink] autopilot, PX4 for auto)")
+                             "[link] autopilot, PX4 for auto)")
     parser.add_argument("--autopilot-params", metavar="FILE",
                         help="rates mode: the rate loop of a parameter file saved from the vehicle "
                              "(QGC .params or ArduPilot .parm); implies --output-mode rates")

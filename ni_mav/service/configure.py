@@ -353,8 +353,9 @@ class Configurator:
         from_file = self.config.output.rate_loop_p_from_file
         rate_p = encoder_rate_p(loop, self.rate_loop_p, from_file)
         if not from_file and not np.allclose(rate_p, self.rate_loop_p):
-            log.info("rates mode: PX4 scales its rate P by MC_*RATE_K: the encoder divides by "
-                     "K P = %s", "/".join(f"{p:g}" for p in rate_p))
+            scaled = "PX4 scales its rate P by MC_*RATE_K: " if flavour == "px4" else ""
+            log.info("rates mode: %sthe encoder divides by K P = %s", scaled,
+                     "/".join(f"{p:g}" for p in rate_p))
         self.rate_loop, self.rate_loop_p = loop, rate_p
         check_rates_gains(self.config, self.airframe, loop, rate_p)   # ConfigError: refused
 
