@@ -98,8 +98,11 @@ class Configurator:
         self.airframe = config.airframe
         #: The rate-loop P gains the rates encoder assumes (read, or the config's).
         self.rate_loop_p = None
-        #: Rates mode: the vehicle's rate loop as read (:class:`ni_mav.analysis.rate_loop.RateLoop`).
+        #: Rates mode: the vehicle's rate loop as read (:class:`ni_mav.analysis.rate_loop.RateLoop`),
+        #: the values read (name -> SI value) and when the reading ended [s].
         self.rate_loop = None
+        self.rate_loop_values: dict[str, float] = {}
+        self.rate_loop_read_at: float | None = None
         #: The output mode flown: ``[output] mode``, or what "auto" resolved to (read_version).
         self.output_mode = config.output.mode
 
@@ -348,7 +351,9 @@ class Configurator:
         flavour = self.profile.name
         wanted = rate_loop_param_names(flavour)
         values = await asyncio.gather(*(self.read(name) for name in wanted))
-        loop = rate_loop_from_params(flavour, {n: v for n, v in zip(wanted, values) if v is not None})
+        self.rate_loop_values = {n: v for n, v in zip(wanted, values) if v is not None}
+        self.rate_loop_read_at = self.clock()
+        loop = rate_loop_from_params(flavour, self.rate_loop_values)
         log.info("%s", describe_reading(loop))
         from_file = self.config.output.rate_loop_p_from_file
         rate_p = encoder_rate_p(loop, self.rate_loop_p, from_file)
@@ -358,6 +363,20 @@ class Configurator:
                      "/".join(f"{p:g}" for p in rate_p))
         self.rate_loop, self.rate_loop_p = loop, rate_p
         check_rates_gains(self.config, self.airframe, loop, rate_p)   # ConfigError: refused
+
+    def rate_loop_change(self) -> str | None:
+        """``"NAME old -> new"`` when the autopilot has announced (PARAM_VALUE, which it broadcasts
+        on every change) a rate-loop value other than the one certified; None otherwise."""
+        if self.rate_loop_read_at is None:
+            return None
+        for name, value in self.rate_loop_values.items():
+            answer = self.vehicle.params.since(name, self.rate_loop_read_at)
+            if answer is None:
+                continue
+            new = answer.decoded(self.bytewise)
+            if not math.isclose(new, value, rel_tol=1e-6, abs_tol=1e-9):
+                return f"{name} {value:g} -> {new:g}"
+        return None
 
     async def request_interval(self, message_id: int, rate_hz: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL, retried until a COMMAND_ACK; True if accepted."""

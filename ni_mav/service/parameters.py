@@ -79,6 +79,8 @@ class ParameterCache:
     def __init__(self) -> None:
         self.values: dict[str, ParamValue] = {}
         self.errors: dict[str, ParamError] = {}
+        #: PARAM_VALUE messages stored so far (lets a watcher skip the ticks when none came).
+        self.updates = 0
 
     def on_param_error(self, message, arrival: float) -> None:
         """Store one PARAM_ERROR."""
@@ -93,6 +95,7 @@ class ParameterCache:
         """Store one PARAM_VALUE."""
         self.values[param_id_text(message.param_id)] = ParamValue(
             float(message.param_value), arrival, int(message.param_type))
+        self.updates += 1
 
     def since(self, name: str, moment: float) -> ParamValue | None:
         """The value of ``name`` if it arrived at or after ``moment``."""

@@ -28,10 +28,12 @@ class Fault(Enum):
     REBOOT = "autopilot rebooted"
     STALE_POSITION = "LOCAL_POSITION_NED stale (altitude thrust mode)"
     LOOP_STALL = "control loop stalled"
+    RATE_LOOP_CHANGED = "the autopilot's rate loop changed: the gains must be certified again"
 
 
-#: Faults after which the autopilot must be configured again (message intervals are lost).
-RECONFIGURE_FAULTS = frozenset({Fault.REBOOT, Fault.HEARTBEAT_LOST})
+#: Faults after which the autopilot must be configured again (message intervals are lost, or in
+#: rates mode the rate loop the gains were certified through is not the vehicle's any more).
+RECONFIGURE_FAULTS = frozenset({Fault.REBOOT, Fault.HEARTBEAT_LOST, Fault.RATE_LOOP_CHANGED})
 
 
 # ------------------------------------------------------------------------ sample predicates
@@ -72,6 +74,9 @@ class SafetyInputs:
     heartbeat_arrival : float or None
     reboot_seen : bool
         An autopilot reboot was detected since the previous check.
+    rate_loop_changed : bool
+        Rates mode: the autopilot announced a new value of a rate-loop parameter since the
+        previous check (an event fault, like a reboot).
     position_arrival : float or None
         Latest LOCAL_POSITION_NED (only checked when ``need_position``).
     need_position : bool
@@ -82,6 +87,7 @@ class SafetyInputs:
     attitude_arrival: float | None
     heartbeat_arrival: float | None
     reboot_seen: bool = False
+    rate_loop_changed: bool = False
     position_arrival: float | None = None
     need_position: bool = False
 
@@ -106,6 +112,8 @@ def faults(inputs: SafetyInputs, limits) -> frozenset[Fault]:
         found.add(Fault.HEARTBEAT_LOST)
     if inputs.reboot_seen:
         found.add(Fault.REBOOT)
+    if inputs.rate_loop_changed:
+        found.add(Fault.RATE_LOOP_CHANGED)
     if inputs.need_position and not is_fresh(inputs.position_arrival, inputs.now,
                                              limits.position_timeout):
         found.add(Fault.STALE_POSITION)

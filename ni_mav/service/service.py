@@ -167,6 +167,8 @@ class NiMavService:
         self.stop_reason = ""
         #: A configuration the autopilot cannot fly (e.g. actuator output on ArduPilot); stops.
         self.error: ConfigError | None = None
+        #: ParameterCache.updates last looked at (rate-loop changes in flight, rates mode).
+        self._param_updates_seen = 0
         self._stop = asyncio.Event()
         self._configure_needed = asyncio.Event()
         self._configure_needed.set()
@@ -424,8 +426,9 @@ class NiMavService:
         """Safety checks, then the current state's rules; what was sent."""
         present = self.monitor.update(now, faults(self._safety_inputs(now), self.config.safety))
         self.counters.reboots += Fault.REBOOT in present
-        if Fault.REBOOT in present and self.state is State.STANDBY and not self._autopilot_offboard():
-            self._reconfigure("autopilot rebooted while in STANDBY")
+        again = present & {Fault.REBOOT, Fault.RATE_LOOP_CHANGED}
+        if again and self.state is State.STANDBY and not self._autopilot_offboard():
+            self._reconfigure(", ".join(sorted(f.value for f in again)) + " while in STANDBY")
             return _Output()
         handler = {State.STANDBY: self._standby, State.ACTIVE: self._active,
                    State.FAILSAFE: self._failsafe}[self.state]
@@ -437,8 +440,26 @@ class NiMavService:
                             attitude_arrival=None if sample is None else sample.arrival,
                             heartbeat_arrival=self.vehicle.heartbeat_arrival,
                             reboot_seen=self.vehicle.take_reboot(),
+                            rate_loop_changed=self._take_rate_loop_change(),
                             position_arrival=self.vehicle.position_arrival,
                             need_position=self.config.thrust.mode == "altitude")
+
+    def _take_rate_loop_change(self) -> bool:
+        """True once when, in rates mode, the autopilot announced a rate-loop parameter other than
+        the one the gains were certified through (a ground station tuning it in flight): the
+        service then hands back and configures again, which certifies the new loop or refuses.
+        Looked at only when a PARAM_VALUE arrived."""
+        updates = self.vehicle.params.updates
+        if updates == self._param_updates_seen:
+            return False
+        self._param_updates_seen = updates
+        change = self.configurator.rate_loop_change()
+        if change is None:
+            return False
+        log.warning("rates mode: %s on the vehicle: the gains were certified for the rate loop "
+                    "read at configure; handing back to certify them again", change)
+        self.configurator.rate_loop_read_at = None          # said once; configure reads anew
+        return True
 
     def _note_stream(self, now: float, output: _Output) -> None:
         """Set-points streamed without a break since ``timers.streaming_since``."""

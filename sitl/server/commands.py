@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -64,10 +64,13 @@ class Replies:
     handled : bool
         False if the message was addressed to another system or component (the server counts
         it as foreign).
+    broadcast : list
+        To send on every link (a parameter's new value after ``PARAM_SET``).
     """
 
     messages: list
     handled: bool = True
+    broadcast: list = field(default_factory=list)
 
 
 class MessageHandler:
@@ -293,8 +296,16 @@ class MessageHandler:
     def _param_set(self, msg, streams) -> Replies:
         if not self._for_us(msg):
             return Replies([], handled=False)
-        index = self.parameters.set(msg.param_id, msg.param_value)
-        if index is None and getattr(self.parameters, "reply_when_refused", True):
+        changed = self.parameters.set(msg.param_id, msg.param_value)
+        if changed is not None:
+            # A new value is broadcast on every link, as the MAVLink parameter protocol asks
+            # ("acknowledge the new parameter value by broadcasting a PARAM_VALUE") and as the
+            # autopilots do: ArduPilot's GCS::send_parameter_value sends it "to all active MAVLink
+            # connections" (libraries/GCS_MAVLink/GCS_Param.cpp), and PX4's parameter manager
+            # sends changed parameters on every instance (src/modules/mavlink/mavlink_parameters.cpp).
+            return Replies([], broadcast=[self.parameters.message(changed)])
+        index = None
+        if getattr(self.parameters, "reply_when_refused", True):
             index = self.parameters.find(msg.param_id)      # PX4 echoes the value it kept
         return Replies([] if index is None else [self.parameters.message(index)])
 

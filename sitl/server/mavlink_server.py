@@ -349,6 +349,9 @@ class MavlinkServer:
                 channel.counters.foreign += 1
             for reply in replies.messages:
                 self._send(channel, reply)
+            for reply in replies.broadcast:
+                for other in self.channels:
+                    self._send(other, reply)
         self._send_events()
 
     def _reboot(self) -> None:

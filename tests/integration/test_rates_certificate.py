@@ -4,7 +4,8 @@ reports, and what the certificate refuses is what misbehaves in flight.
 ArduCopter's default yaw loop on the F450 is lightly damped; the PX4 rates gains' yaw (kp 1.2)
 drives it unstable. The certificate says so from the parameters the SITL reports, and the flight
 shows the limit cycle; the ArduPilot config's gains are certified and settle. On PX4 the
-service reads ``MC_*RATE_K`` and divides by ``K P``.
+service reads ``MC_*RATE_K`` and divides by ``K P``. A rate loop retuned in flight is certified
+again before the law flies it.
 """
 
 from __future__ import annotations
@@ -14,12 +15,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from ni_mav.config import ScriptStep, default_config_path, load_config
 from ni_mav.errors import ConfigError
 from ni_mav.service.states import State
 from ni_mav.service.testing import engaged_for, fly
-from sitl.testing import running_sitl
+from sitl.testing import mavlink_client, running_sitl
 
 pytestmark = pytest.mark.integration
 
@@ -100,3 +102,41 @@ def test_px4_rate_k_is_read_and_divides_the_rate_set_points(tmp_path, caplog):
     assert "the encoder divides by K P = 0.075/0.15/0.2" in caplog.text
     assert tuple(flight.service.encoder.rate_p) == pytest.approx((0.075, 0.15, 0.2), rel=1e-6)
     assert "rates mode: the gains are certified through the vehicle's rate loop" in caplog.text
+
+
+def set_parameter(gcs, name: str, value: float) -> None:
+    """PARAM_SET from the ground station; the autopilot broadcasts the new value on every link."""
+    gcs.mav.param_set_send(1, 1, name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32)
+
+
+def test_a_rate_loop_tuned_in_flight_is_certified_again_or_refused(tmp_path, caplog):
+    """A ground station changes ATC_RAT_YAW_P mid-flight. 0.3 is certified: the service hands
+    back, configures again (the encoder now divides by 0.3) and re-engages. 0.06 is not: it hands
+    back and stops, refusing (``run`` would exit 2)."""
+    config = load_config(CONFIGS / "ni-f450-ardupilot.toml")
+    steps = []
+
+    def tune(service):
+        history = service.machine.history
+        engagements = sum(t.new is State.ACTIVE for t in history)
+        if engaged_for(service) > 1.0 and len(steps) < engagements:
+            value = 0.3 if engagements == 1 else 0.06
+            set_parameter(gcs, "ATC_RAT_YAW_P", value)
+            steps.append(value)
+
+    with caplog.at_level("INFO"):
+        with running_sitl(autopilot="ardupilot", truth_log=False) as vehicle:
+            gcs = mavlink_client(vehicle.gcs_url)
+            assert gcs.wait_heartbeat(timeout=10) is not None
+            flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=30, on_poll=tune)
+    history = flight.service.machine.history
+    print("measured: " + "; ".join(f"{t.old.name} -> {t.new.name}: {t.reason}" for t in history))
+    assert flight.reason == "the service stopped by itself", history
+    assert steps == [0.3, 0.06]
+    failsafes = [t for t in history if t.new is State.FAILSAFE]
+    assert len(failsafes) == 2 and all("rate loop changed" in t.reason for t in failsafes)
+    assert "ATC_RAT_YAW_P 0.18 -> 0.3 on the vehicle" in caplog.text
+    assert sum(t.new is State.ACTIVE for t in history) == 2          # re-engaged once, not twice
+    assert flight.service.encoder.rate_p[2] == pytest.approx(0.3, rel=1e-6)
+    error = flight.service.error
+    assert isinstance(error, ConfigError) and "yaw: the sampled closed loop" in str(error)
