@@ -299,10 +299,12 @@ class MessageHandler:
         changed = self.parameters.set(msg.param_id, msg.param_value)
         if changed is not None:
             # A new value is broadcast on every link, as the MAVLink parameter protocol asks
-            # ("acknowledge the new parameter value by broadcasting a PARAM_VALUE") and as the
-            # autopilots do: ArduPilot's GCS::send_parameter_value sends it "to all active MAVLink
-            # connections" (libraries/GCS_MAVLink/GCS_Param.cpp), and PX4's parameter manager
-            # sends changed parameters on every instance (src/modules/mavlink/mavlink_parameters.cpp).
+            # (mavlink-devguide services/parameter.md: after PARAM_SET "the recipient should
+            # broadcast the current value") and as the autopilots do: ArduPilot's
+            # GCS::send_parameter_value sends it "to all active MAVLink connections"
+            # (libraries/GCS_MAVLink/GCS_Param.cpp); PX4's MavlinkParametersManager, one per
+            # MAVLink instance, sends "all changed values" (src/modules/mavlink/mavlink_parameters.cpp,
+            # send_untransmitted; there about 5 ms after the change, here at once).
             return Replies([], broadcast=[self.parameters.message(changed)])
         index = None
         if getattr(self.parameters, "reply_when_refused", True):
