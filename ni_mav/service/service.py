@@ -248,6 +248,10 @@ class NiMavService:
                 await asyncio.sleep(0.01)
             if self._autopilot_offboard():
                 log.error("autopilot still in %s after the HOLD request", self._mode_name())
+            elif self.state is State.ACTIVE:
+                # The mode change can arrive here before the next sample's tick sees it: record
+                # the hand-back the same way (found by a CI run of test_service_cli.py).
+                self._left_offboard(self.clock())
         self._handed_back = True
 
     def _emergency_hand_back(self) -> None:
@@ -520,14 +524,17 @@ class NiMavService:
         self._refusals_said.add(key)
         log.error("%s", text)
 
+    def _left_offboard(self, now: float) -> None:
+        """ACTIVE -> STANDBY: the autopilot is out of its offboard mode (a pilot, a hand-back)."""
+        self.timers.last_exit = now
+        self.machine.go(State.STANDBY, f"autopilot left {self.profile.mode_name(self.profile.offboard_mode)} "
+                                       f"(now {self._mode_name()}, from {self.vehicle.mode_source})")
+
     def _active(self, now: float, present: frozenset) -> _Output:
         if present:
             return self._enter_failsafe(now, present)
         if not self._autopilot_offboard():
-            self.timers.last_exit = now
-            self.machine.go(State.STANDBY, f"autopilot left {self.profile.mode_name(self.profile.offboard_mode)} "
-                                           f"(now {self._mode_name()}, from "
-                                           f"{self.vehicle.mode_source})")
+            self._left_offboard(now)
             return self._standby(now, present)
         if self._hold_this_tick and self._last_command is not None:
             return self._hold_last_command()
