@@ -33,9 +33,9 @@ import numpy as np
 
 from ni_mav.analysis.linear import (
     characteristic_polynomial, continuous_closed_loop, dominant_damping, equivalent_s_poles,
-    sampled_loop,
 )
-from ni_mav.analysis.rate_loop import RateLoop, default_rate_loop, rates_sampled_loop, substeps
+from ni_mav.analysis.rate_loop import (RateLoop, default_rate_loop, flown_effectiveness,
+                                       loop_builder, substeps)
 from ni_mav.analysis.response import StepMetrics, step_response
 from ni_mav.analysis.sni import SNICheck, continuous_sni, discrete_sni
 from ni_mav.control.ni import discretise_filter
@@ -228,8 +228,7 @@ def certify(config, rate_loop: RateLoop | None = None, service_rate_p=None,
     controller, airframe = config.controller, config.airframe
     rate_loop = certified_rate_loop(config, rate_loop)
     if rate_loop is not None and effectiveness is None:
-        flown = airframe.for_autopilot(rate_loop.flavour)
-        effectiveness = np.diag(flown.control_effectiveness)
+        effectiveness = flown_effectiveness(airframe, rate_loop)
     return certify_gains(controller.kp, controller.gamma_matrix, controller.phi, config.loop.rate_hz,
                          airframe.inertia, airframe.motor_time_constant,
                          discretisation=controller.discretisation,
@@ -243,9 +242,8 @@ def sampled_radii(config, rate_loop: RateLoop | None = None) -> dict[str, float]
     quick look ``ni-mav check`` takes at the rates loop of ``[output] mode = "auto"``."""
     controller, airframe = config.controller, config.airframe
     rate_loop = certified_rate_loop(config, rate_loop)
-    effectiveness = None if rate_loop is None else np.diag(
-        airframe.for_autopilot(rate_loop.flavour).control_effectiveness)
-    build = _loop_builder(rate_loop, effectiveness, config.loop.rate_hz)
+    effectiveness = None if rate_loop is None else flown_effectiveness(airframe, rate_loop)
+    build = loop_builder(rate_loop, effectiveness, config.loop.rate_hz)
     gamma_m = controller.gamma_matrix
     diagonal = np.allclose(gamma_m, np.diag(np.diag(gamma_m)), rtol=0, atol=0)
     radii = {}
@@ -346,7 +344,7 @@ def certify_gains(kp, gamma, phi, rate_hz: float, inertia, motor_time_constant: 
         motor_time_constant=float(motor_time_constant), inertia=inertia_v.tolist(),
         ki=[0.0, 0.0, 0.0] if ki is None else np.broadcast_to(np.asarray(ki, float), (3,)).tolist(),
         step_deg=float(step_deg), source=source, predict_steps=bool(predict_steps))
-    build = _loop_builder(rate_loop, effectiveness, rate_hz, service_rate_p)
+    build = loop_builder(rate_loop, effectiveness, rate_hz, service_rate_p)
     if rate_loop is not None:
         report.output_mode, report.rate_loop = "rates", _rate_loop_dict(rate_loop)
         report.rate_loop_ticks = substeps(rate_hz, rate_loop.rate_hz)
@@ -370,27 +368,6 @@ def _rate_loop_dict(rate_loop: RateLoop) -> dict:
     values = asdict(rate_loop)
     values["description"] = rate_loop.describe()
     return values
-
-
-def _loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float, service_rate_p=None):
-    """``build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
-    torque_scale)``: the sampled loop of a group of axes, torque loop or rates loop."""
-    if rate_loop is not None and effectiveness is None:
-        raise ValueError("a rates-mode certificate needs the mixer's effectiveness")
-
-    def build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
-              torque_scale=1.0):
-        if rate_loop is None:
-            return sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, delay_samples, latency,
-                                discretisation, ki=ki, torque_scale=torque_scale)
-        rate_p = (rate_loop.proportional if service_rate_p is None
-                  else np.asarray(service_rate_p, float))[group]
-        return rates_sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, rate_loop.axis(group),
-                                  np.asarray(effectiveness, float)[group], service_rate_p=rate_p,
-                                  delay_samples=delay_samples, extra_latency_s=latency,
-                                  discretisation=discretisation, ki=ki, torque_scale=torque_scale)
-
-    return build
 
 
 # ------------------------------------------------------------------------------------ conditions

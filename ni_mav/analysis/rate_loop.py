@@ -48,7 +48,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ni_mav.analysis.linear import (ProbedLoop, _matrix, _vector, _zoh, axis_filter,
-                                   plant_matrices, split_delay)
+                                   plant_matrices, sampled_loop, split_delay)
 from ni_mav.control.px4_cascade import Biquad
 
 FLAVOURS = ("px4", "ardupilot")
@@ -359,5 +359,34 @@ def rates_sampled_loop(kp, gamma, phi, rate_hz: float, inertia, motor_time_const
         torque_per_unit=c * float(torque_scale), autopilot=_AutopilotModel(rate_loop, period / ticks))
 
 
-__all__ = ["FLAVOURS", "RateLoop", "RatesSampledLoop", "default_rate_loop", "rates_sampled_loop",
-           "substeps"]
+def flown_effectiveness(airframe, rate_loop: RateLoop) -> np.ndarray:
+    """Torque per unit of ``rate_loop``'s autopilot's normalised torque [N m], per axis: the
+    airframe file's frame in that autopilot's mixer units."""
+    return np.diag(airframe.for_autopilot(rate_loop.flavour).control_effectiveness)
+
+
+def loop_builder(rate_loop: RateLoop | None, effectiveness, rate_hz: float, service_rate_p=None):
+    """``build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
+    torque_scale=1)``: the sampled loop of a group of axes, the torque loop
+    (:func:`ni_mav.analysis.linear.sampled_loop`) when ``rate_loop`` is None, else the rates loop
+    through it (``effectiveness`` and ``service_rate_p`` for all three axes)."""
+    if rate_loop is not None and effectiveness is None:
+        raise ValueError("a rates-mode loop needs the mixer's effectiveness")
+
+    def build(group, kp, gamma, phi, inertia, lag, delay_samples, latency, discretisation, ki,
+              torque_scale=1.0):
+        if rate_loop is None:
+            return sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, delay_samples, latency,
+                                discretisation, ki=ki, torque_scale=torque_scale)
+        rate_p = (rate_loop.proportional if service_rate_p is None
+                  else np.asarray(service_rate_p, float))[group]
+        return rates_sampled_loop(kp, gamma, phi, rate_hz, inertia, lag, rate_loop.axis(group),
+                                  np.asarray(effectiveness, float)[group], service_rate_p=rate_p,
+                                  delay_samples=delay_samples, extra_latency_s=latency,
+                                  discretisation=discretisation, ki=ki, torque_scale=torque_scale)
+
+    return build
+
+
+__all__ = ["FLAVOURS", "RateLoop", "RatesSampledLoop", "default_rate_loop", "flown_effectiveness",
+           "loop_builder", "rates_sampled_loop", "substeps"]

@@ -30,8 +30,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ni_mav.analysis.linear import sampled_loop
-from ni_mav.analysis.rate_loop import RateLoop, rates_sampled_loop
+from ni_mav.analysis.rate_loop import RateLoop, flown_effectiveness, loop_builder
 
 AXES = ("roll", "pitch", "yaw")
 #: Delay margin scan: step and end [s].
@@ -85,13 +84,15 @@ class _Loop:
     def __init__(self, config, group: list[int], rate_loop: RateLoop | None = None) -> None:
         controller, airframe = config.controller, config.airframe
         self.group = group
+        effectiveness = None if rate_loop is None else flown_effectiveness(airframe, rate_loop)
+        self._build = loop_builder(rate_loop, effectiveness, config.loop.rate_hz)
         self.rate_loop = None if rate_loop is None else rate_loop.axis(group)
-        flown = airframe if rate_loop is None else airframe.for_autopilot(rate_loop.flavour)
-        self.effectiveness = np.diag(flown.control_effectiveness)[group]
+        self.effectiveness = () if effectiveness is None else tuple(effectiveness[group])
         gamma = controller.gamma_matrix[np.ix_(group, group)]
-        self.args = dict(kp=np.asarray(controller.kp)[group],
-                         gamma=gamma if len(group) > 1 else np.diag(gamma),
-                         phi=np.asarray(controller.phi)[group], rate_hz=config.loop.rate_hz)
+        self.kp = np.asarray(controller.kp)[group]
+        self.gamma = gamma if len(group) > 1 else np.diag(gamma)
+        self.phi = np.asarray(controller.phi)[group]
+        self.rate_hz = config.loop.rate_hz
         self.inertia = np.asarray(airframe.inertia, dtype=float)[group]
         self.lag = float(airframe.motor_time_constant)
         self.ki = np.asarray(controller.ki, dtype=float)[group]
@@ -99,23 +100,14 @@ class _Loop:
 
     def key(self) -> tuple:
         """Everything the loop depends on (equal keys: equal loops)."""
-        return (tuple(np.ravel(self.args["kp"])), tuple(np.ravel(self.args["gamma"])),
-                tuple(np.ravel(self.args["phi"])), self.args["rate_hz"], tuple(self.inertia),
-                self.lag, tuple(self.ki), self.discretisation, self.rate_loop,
-                tuple(self.effectiveness))
+        return (tuple(np.ravel(self.kp)), tuple(np.ravel(self.gamma)), tuple(np.ravel(self.phi)),
+                self.rate_hz, tuple(self.inertia), self.lag, tuple(self.ki), self.discretisation,
+                self.rate_loop, self.effectiveness)
 
     def build(self, inertia_scale=1.0, motor_lag_scale=1.0, extra_latency_s=0.0, torque_scale=1.0):
-        if self.rate_loop is not None:
-            return rates_sampled_loop(**self.args, inertia=self.inertia * inertia_scale,
-                                      motor_time_constant=self.lag * motor_lag_scale,
-                                      rate_loop=self.rate_loop, effectiveness=self.effectiveness,
-                                      delay_samples=1, extra_latency_s=extra_latency_s,
-                                      discretisation=self.discretisation, ki=self.ki,
-                                      torque_scale=torque_scale)
-        return sampled_loop(**self.args, inertia=self.inertia * inertia_scale,
-                            motor_time_constant=self.lag * motor_lag_scale, delay_samples=1,
-                            extra_latency_s=extra_latency_s, discretisation=self.discretisation,
-                            ki=self.ki, torque_scale=torque_scale)
+        return self._build(self.group, self.kp, self.gamma, self.phi, self.inertia * inertia_scale,
+                           self.lag * motor_lag_scale, 1, extra_latency_s, self.discretisation,
+                           self.ki, torque_scale)
 
     def stable(self, **variation) -> bool:
         return self.build(**variation).spectral_radius() < 1.0

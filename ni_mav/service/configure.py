@@ -150,7 +150,6 @@ class Configurator:
         if self.profile.name == "ardupilot":
             await self.read_thrust_semantics()
         if self.output_mode == "rates":
-            await self.read_rate_gains()
             await self.certify_rate_loop()
         await self.secure_hold_time()
         if self.profile.name == "px4":
@@ -324,11 +323,12 @@ class Configurator:
         log.info("%s = %g %s read (%g in SI)", name.name, value / name.to_si, name.unit, value)
         return value
 
-    async def read_rate_gains(self) -> tuple[float, float, float]:
-        """The autopilot's rate-loop P gains for the rates encoder (config overrides, warned)."""
+    def take_rate_gains(self, values: dict[str, float]) -> tuple[float, float, float]:
+        """The autopilot's rate-loop P gains for the rates encoder, from the parameters read
+        (``values``: name -> value, absent names missing); the config overrides them, warned."""
         params = names.RATE_LOOP_P[self.profile.name]
         configured = self.profile.rate_loop_p(self.config.output)
-        read = [await self.read(name) for name in params]
+        read = [values.get(name) for name in params]
         shown = ", ".join(f"{n} = {'absent' if v is None else f'{v:g}'}" for n, v in zip(params, read))
         if self.config.output.rate_loop_p_from_file:
             log.warning("rates mode: the config's rate-loop P %s overrides the vehicle's (%s)",
@@ -346,13 +346,15 @@ class Configurator:
         return gains
 
     async def certify_rate_loop(self) -> None:
-        """Read the vehicle's rate loop (every parameter at once), set the encoder's P from it,
-        and certify the gains through it (:mod:`ni_mav.service.rate_loop_check`)."""
+        """Read the vehicle's rate loop (every parameter at once, its P gains included), set the
+        encoder's P from it, and certify the gains through it
+        (:mod:`ni_mav.service.rate_loop_check`)."""
         flavour = self.profile.name
         wanted = rate_loop_param_names(flavour)
         values = await asyncio.gather(*(self.read(name) for name in wanted))
         self.rate_loop_values = {n: v for n, v in zip(wanted, values) if v is not None}
         self.rate_loop_read_at = self.clock()
+        self.take_rate_gains(self.rate_loop_values)
         loop = rate_loop_from_params(flavour, self.rate_loop_values)
         log.info("%s", describe_reading(loop))
         from_file = self.config.output.rate_loop_p_from_file
