@@ -18,6 +18,7 @@ coupled 3-axis loop with a full ``Gamma``). Pure: no I/O, no clock.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.signal import cont2discrete
@@ -158,7 +159,11 @@ class ProbedLoop:
 
     def matrices(self) -> dict[str, np.ndarray]:
         """``F, G`` (torque: ``tau = F x + G r``) and ``P, R, E`` (advance:
-        ``x+ = P x + R r + E tau``)."""
+        ``x+ = P x + R r + E tau``); probed once per loop (do not modify them)."""
+        return self._probed
+
+    @cached_property
+    def _probed(self) -> dict[str, np.ndarray]:
         n, m = self.states, self.axes
         zx, zr, zt = np.zeros(n), np.zeros(m), np.zeros(m)
         return {

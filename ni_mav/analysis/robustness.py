@@ -142,7 +142,7 @@ def _analyse(loop: _Loop, name: str, box: UncertaintyBox) -> LoopRobustness:
     result.gain_margin_up = _bisect_gain(loop, up=True)
     result.gain_margin_down = _bisect_gain(loop, up=False)
     if len(loop.inertia) == 1:
-        result.phase_margin_deg, result.crossover_rad_s = _phase_margin(loop.build())
+        result.phase_margin_deg, result.crossover_rad_s = phase_margin(loop.build())
     result.delay_margin_s = _delay_margin(loop)
     worst = -1.0
     for point in box.points():
@@ -182,7 +182,7 @@ def _delay_margin(loop: _Loop, iterations: int = 20) -> float | None:
     return None
 
 
-def _phase_margin(sampled, points: int = 4000) -> tuple[float | None, float | None]:
+def phase_margin(sampled, points: int = 4000) -> tuple[float | None, float | None]:
     """Smallest phase margin [deg] over the crossovers of the loop broken at the torque command,
     and that crossover's frequency [rad/s]."""
     mats = sampled.matrices()
@@ -190,8 +190,8 @@ def _phase_margin(sampled, points: int = 4000) -> tuple[float | None, float | No
     period = sampled.period
     omega = np.geomspace(0.01, math.pi / period * 0.999, points)
     eye = np.eye(p.shape[0])
-    gain = np.array([-(f @ np.linalg.solve(np.exp(1j * w * period) * eye - p, e))[0, 0]
-                     for w in omega])
+    resolvents = np.exp(1j * omega * period)[:, None, None] * eye - p      # one solve for all
+    gain = -(f @ np.linalg.solve(resolvents, np.broadcast_to(e, (omega.size, *e.shape))))[:, 0, 0]
     magnitude = np.abs(gain)
     crossings = np.flatnonzero(np.diff(np.sign(magnitude - 1.0)) != 0)
     best = (None, None)
@@ -207,4 +207,4 @@ def _phase_margin(sampled, points: int = 4000) -> tuple[float | None, float | No
     return best
 
 
-__all__ = ["LoopRobustness", "UncertaintyBox", "robustness"]
+__all__ = ["LoopRobustness", "UncertaintyBox", "phase_margin", "robustness"]

@@ -14,8 +14,13 @@ Controllers (:data:`CONTROLLERS`)
 ``px4``             PX4 ``mc_att_control`` + ``mc_rate_control`` with PX4's default gains; gyro.
 ``lead-pd``         lead-filtered PD with the NI law's linearised poles; attitude only.
 ``lizarralde-wen``  velocity-free quaternion law (1996) matched to the same bandwidth.
-``ni-rates``        the NI torque sent as body-rate set-points through an emulated PX4 rate loop
-                    (the service's ``[output] mode = "rates"``): the autopilot uses its gyro.
+``ni-rates``        the NI law of the PX4 rates config (``--rates-config``, default the installed
+                    ``ni-f450-rates.toml``) sending body-rate set-points through PX4's default rate
+                    loop as the SITL runs it (250 Hz; the service's ``[output] mode = "rates"``):
+                    the autopilot uses its gyro.
+``ni-rates-ardupilot``  the same through ArduCopter's default rate input (``input_rate_bf``, angle
+                    P, ``ATC_RAT_*`` PIDs), with the ArduPilot config (``--ardupilot-config``,
+                    default the installed ``ni-f450-ardupilot.toml``).
 ``ardupilot``       (optional) ArduCopter's attitude + rate controllers with default gains; gyro.
 
 Scenarios (:func:`bench_scenarios`)
@@ -44,12 +49,17 @@ CONTROLLERS = {
     "px4": "PX4 attitude P + rate PID cascade, default gains, gyro",
     "lead-pd": "lead-filtered PD with the NI linearised poles, attitude only",
     "lizarralde-wen": "Lizarralde-Wen velocity-free quaternion law, same bandwidth",
-    "ni-rates": "NI torque as rate set-points through PX4's rate loop (autopilot gyro)",
+    "ni-rates": "NI law (PX4 rates config) as rate set-points through PX4's rate loop (autopilot gyro)",
+    "ni-rates-ardupilot": "NI law (ArduPilot config) as rate set-points through ArduCopter's rate "
+                          "loop (autopilot gyro)",
     "ardupilot": "ArduCopter attitude + rate cascade, default gains, gyro",
 }
-DEFAULT_CONTROLLERS = ("ni", "ni-raw", "px4", "lead-pd", "lizarralde-wen", "ni-rates")
+DEFAULT_CONTROLLERS = ("ni", "ni-raw", "px4", "lead-pd", "lizarralde-wen", "ni-rates",
+                       "ni-rates-ardupilot")
 QUICK_CONTROLLERS = ("ni", "px4")
 QUICK_SCENARIOS = ("roll-step", "disturbance-step")
+#: The rates-mode controllers and the autopilot whose default rate loop each flies through.
+RATES_AUTOPILOTS = {"ni-rates": "px4", "ni-rates-ardupilot": "ardupilot"}
 #: Names of :func:`ni_mav.control.baselines.make_controller` for the bench names.
 _BASELINE_NAMES = {"px4": "px4", "lead-pd": "lead_pd", "lizarralde-wen": "lizarralde_wen",
                    "ardupilot": "ardupilot"}
@@ -177,12 +187,27 @@ class BenchSettings:
         ``"builtin"``, ``"jsbsim"`` or ``"paper"``.
     seed : int
         Sensor-noise seed (the same for every controller).
+    rates_config_path, ardupilot_config_path : str
+        The configs ``ni-rates`` and ``ni-rates-ardupilot`` fly (``""``: the installed
+        ``ni-f450-rates.toml`` and ``ni-f450-ardupilot.toml``).
     """
 
     config_path: str
     sitl_config_path: str
     plant: str = "builtin"
     seed: int = 0
+    rates_config_path: str = ""
+    ardupilot_config_path: str = ""
+
+    def config_for(self, controller: str) -> str:
+        """The service config whose gains ``controller`` flies."""
+        from ni_mav.config import rates_config_path
+
+        if controller == "ni-rates":
+            return self.rates_config_path or str(rates_config_path("px4"))
+        if controller == "ni-rates-ardupilot":
+            return self.ardupilot_config_path or str(rates_config_path("ardupilot"))
+        return self.config_path
 
 
 @lru_cache(maxsize=4)
@@ -208,10 +233,14 @@ def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
     if name == "ni":            # as the service flies it (the wrapper forwards torque_limit)
         return build_attitude_controller(config.controller, rate_hz,
                                          prefilter=config.reference.prefilter)
-    if name == "ni-rates":
-        return RateSetpointAdapter.px4(ni, config.airframe, rate_loop_p=config.output.rate_loop_p,
-                                       max_rate=config.output.max_rate,
-                                       rate_loop_hz=physics_rate_hz)
+    if name in RATES_AUTOPILOTS:
+        from ni_mav.analysis.rate_loop import default_rate_loop
+
+        shaped = build_attitude_controller(config.controller, rate_hz,
+                                           prefilter=config.reference.prefilter)
+        return RateSetpointAdapter.through(shaped, config.airframe,
+                                           default_rate_loop(RATES_AUTOPILOTS[name]),
+                                           config.output.max_rate, physics_rate_hz)
     return make_controller(_BASELINE_NAMES[name], ni, config.airframe.control_effectiveness)
 
 
@@ -245,7 +274,8 @@ def run_job(job: Job) -> dict:
     """Fly one job and return its result record (JSON-ready, plus decimated curves if asked)."""
     from sitl.harness.harness import run_closed_loop
 
-    config, sitl_config = load_configs(job.settings.config_path, job.settings.sitl_config_path)
+    config, sitl_config = load_configs(job.settings.config_for(job.controller),
+                                       job.settings.sitl_config_path)
     scenario = job.case.scenario
     physics_rate = sitl_config.plant.physics_rate_hz
     rate_hz = scenario.rate_hz or config.loop.rate_hz

@@ -114,6 +114,14 @@ def closed_loop_torque_noise_rms(design: AxisDesign, noise: float, rate_hz: floa
     """
     loop = sampled_loop([design.kp], [design.gamma], [design.phi], rate_hz, [inertia], motor_lag,
                         delay_samples=1, extra_latency_s=latency, discretisation=discretisation)
+    return loop_torque_noise_rms(loop, noise)
+
+
+def loop_torque_noise_rms(loop, noise: float) -> float:
+    """RMS of the law's torque command [N m] on axis 0 of any sampled loop
+    (:class:`ni_mav.analysis.linear.ProbedLoop`: the torque loop or the rates loop) from white
+    attitude noise of ``noise`` rad (1 sigma), entering like a reference ``-n``
+    (:func:`closed_loop_torque_noise_rms`); ``inf`` for an unstable loop."""
     if loop.spectral_radius() >= 1.0:
         return math.inf
     a_cl, b_cl = loop.closed_loop()

@@ -59,11 +59,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
 
+from ni_mav.analysis.rate_loop import RateLoop, flown_effectiveness, loop_builder
+from ni_mav.analysis.response import step_response
+from ni_mav.analysis.robustness import phase_margin
 from ni_mav.bench.design import (
-    AxisDesign, closed_loop_torque_noise_rms, linear_step, loop_margins, torque_noise_rms,
+    AxisDesign, closed_loop_torque_noise_rms, loop_margins, loop_torque_noise_rms, torque_noise_rms,
 )
 
 OBJECTIVES = ("settling", "balanced", "robust")
+OUTPUT_MODES = ("actuator", "rates")
 #: The certificate's design limit on g = 1/(phi kp) (ni_mav.analysis.certificate.GAMMA_DESIGN_LIMIT).
 G_MAX = 0.95
 #: Smallest g searched (kp phi = 20: almost no filter).
@@ -80,7 +84,23 @@ DISTURBANCE_NM = 0.2
 DIVERGED_COST = 100.0
 #: The search keeps predicted torque noise below budget / NOISE_MARGIN (module docstring).
 NOISE_MARGIN = 1.25
-ROBUST_VARIANTS = ({}, {"latency": 0.010}, {"inertia_scale": 1.5}, {"motor_lag_scale": 1.5})
+#: The ``robust`` objective's plants: nominal and each edge of the certificate's uncertainty box
+#: (:class:`ni_mav.analysis.robustness.UncertaintyBox`: inertia x0.5..x2, motor lag x2, +40 ms
+#: latency, torque x0.7..x1.4).
+ROBUST_VARIANTS = ({}, {"inertia_scale": 0.5}, {"inertia_scale": 2.0}, {"motor_lag_scale": 2.0},
+                   {"latency": 0.040}, {"torque_scale": 0.7}, {"torque_scale": 1.4})
+#: The sampled loop must be inside this radius (the certificate refuses >= 1; the hair of margin
+#: keeps gains written with 10 digits certified).
+MAX_RADIUS = 0.99999
+#: Saturation check: a step this many times the tuning step, flown this long [s] after it; the
+#: last LIMIT_CYCLE_TAIL_S of the error, its linear trend removed, must stay within
+#: LIMIT_CYCLE_PP_DEG peak to peak (a slow approach passes, an oscillation does not).
+SATURATION_STEP_FACTOR = 3.0
+SATURATION_WINDOW_S = 4.0
+LIMIT_CYCLE_TAIL_S = 1.5
+LIMIT_CYCLE_PP_DEG = 1.0
+#: Candidates the saturation check may turn down before a group gives up.
+SATURATION_TRIES = 4
 AXES = ("roll", "pitch", "yaw")
 
 
@@ -109,6 +129,14 @@ class TuneProblem:
         Sensor-noise seed and optimiser seed.
     linear_iterations : int
         Generations of the linear differential evolution.
+    output_mode : str
+        ``"actuator"``: the torque loop. ``"rates"``: the NI law through the autopilot's rate loop,
+        from ``autopilot_params`` (a saved ``.params`` / ``.parm``) or the defaults of
+        ``autopilot`` (default the config's ``[link] autopilot``, PX4 for ``auto``).
+    autopilot : str
+        ``"px4"``, ``"ardupilot"`` or ``""``.
+    autopilot_params : str
+        Parameter file path or ``""``.
     """
 
     config_path: str
@@ -121,10 +149,20 @@ class TuneProblem:
     plant: str = "builtin"
     seed: int = 0
     linear_iterations: int = 20
+    output_mode: str = "actuator"
+    autopilot: str = ""
+    autopilot_params: str = ""
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, not {self.objective!r}")
+        if self.output_mode not in OUTPUT_MODES:
+            raise ValueError(f"output mode must be one of {OUTPUT_MODES}, not {self.output_mode!r}")
+        if self.autopilot not in ("", "px4", "ardupilot"):
+            raise ValueError(f"autopilot must be px4 or ardupilot, not {self.autopilot!r}")
+        if self.output_mode == "actuator" and (self.autopilot_params or self.autopilot):
+            raise ValueError("--autopilot and --autopilot-params describe a rate loop: they need "
+                             "--output-mode rates")
         if self.budget < 1 or self.linear_iterations < 1:
             raise ValueError("budget and linear_iterations must be >= 1")
         if not all(s > 0 for s in self.min_stiffness) or not self.noise_budget > 0:
@@ -133,7 +171,11 @@ class TuneProblem:
 
 @dataclass(frozen=True)
 class Plant:
-    """The physical quantities of the tuned loop, from the configs (SI)."""
+    """The physical quantities of the tuned loop, from the configs (SI).
+
+    ``rate_loop`` is the autopilot's rate loop in ``rates`` mode (None: the torque loop), and
+    ``effectiveness`` the torque per unit of that autopilot's mixer [N m] per axis.
+    """
 
     rate_hz: float
     inertia: tuple[float, float, float]
@@ -142,17 +184,66 @@ class Plant:
     noise: tuple[float, float, float]
     torque_limit: tuple[float, float, float]
     discretisation: str
+    rate_loop: RateLoop | None = None
+    effectiveness: tuple | None = None
 
     @classmethod
-    def of(cls, config, sitl_config) -> "Plant":
+    def of(cls, config, sitl_config, rate_loop: RateLoop | None = None) -> "Plant":
         """The plant the harness will fly: the airframe scaled by the SITL config's factors."""
         p, s = sitl_config.plant, sitl_config.sensors
+        effectiveness = (None if rate_loop is None else
+                         tuple(float(c) for c in flown_effectiveness(config.airframe, rate_loop)))
         return cls(rate_hz=config.loop.rate_hz,
                    inertia=tuple(float(i) * p.inertia_scale for i in config.airframe.inertia),
                    motor_lag=config.airframe.motor_time_constant * p.motor_lag_scale,
                    latency=s.attitude_latency, noise=tuple(s.attitude_noise),
                    torque_limit=tuple(config.controller.torque_limit),
-                   discretisation=config.controller.discretisation)
+                   discretisation=config.controller.discretisation, rate_loop=rate_loop,
+                   effectiveness=effectiveness)
+
+    def sampled(self, design: AxisDesign, axis: int, variant: dict | None = None):
+        """The sampled linear loop of ``design`` on ``axis`` (the torque loop, or the rates loop
+        through :attr:`rate_loop`), one sample of compute delay plus the latency, with a
+        variant's ``inertia_scale``, ``motor_lag_scale``, ``latency`` [s] and ``torque_scale``."""
+        v = variant or {}
+        build = loop_builder(self.rate_loop, self.effectiveness, self.rate_hz)
+        return build([axis], [design.kp], [design.gamma], [design.phi],
+                     [self.inertia[axis] * v.get("inertia_scale", 1.0)],
+                     self.motor_lag * v.get("motor_lag_scale", 1.0), 1,
+                     self.latency + v.get("latency", 0.0), self.discretisation, None,
+                     v.get("torque_scale", 1.0))
+
+    def phase_margin(self, design: AxisDesign, axis: int) -> tuple[float | None, float | None]:
+        """Phase margin [deg] and crossover [rad/s] of the nominal loop broken at the law's
+        output (the torque loop's continuous-frequency form, or the sampled rates loop's)."""
+        if self.rate_loop is None:
+            margins = loop_margins(design, self.rate_hz, self.inertia[axis], self.motor_lag,
+                                   1.0 / self.rate_hz + self.latency, self.discretisation)
+            return margins.phase_margin, margins.crossover
+        return phase_margin(self.sampled(design, axis), points=800)
+
+
+def problem_rate_loop(problem: TuneProblem, config) -> RateLoop | None:
+    """The autopilot rate loop a ``rates`` problem tunes through (None in ``actuator`` mode)."""
+    from ni_mav.analysis.rate_loop import default_rate_loop
+    from ni_mav.analysis.rate_loop_params import rate_loop_from_params, read_param_file
+
+    if problem.output_mode != "rates":
+        return None
+    if problem.autopilot_params:
+        flavour, params = read_param_file(problem.autopilot_params)
+        if problem.autopilot and problem.autopilot != flavour:
+            raise ValueError(f"{problem.autopilot_params} holds {flavour} parameters, not "
+                             f"{problem.autopilot}")
+        return rate_loop_from_params(flavour, params, source="file")
+    flavour = problem.autopilot or ("ardupilot" if config.link.autopilot == "ardupilot" else "px4")
+    return default_rate_loop(flavour)
+
+
+def problem_plant(problem: TuneProblem) -> tuple:
+    """``(config, sitl_config, plant)`` of a problem."""
+    config, sitl_config = load(problem)
+    return config, sitl_config, Plant.of(config, sitl_config, problem_rate_loop(problem, config))
 
 
 @dataclass(frozen=True)
@@ -256,8 +347,11 @@ def _violations(design, axis, problem, plant, margin) -> list[tuple[str, float]]
     if design.stiffness < floor * (1 - 1e-9):
         found.append((f"{name}: stiffness kp - 1/phi = {design.stiffness:.3f} < {floor:g} N m/rad",
                       1.0 - design.stiffness / floor))
-    pm = loop_margins(design, plant.rate_hz, plant.inertia[axis], plant.motor_lag,
-                      1.0 / plant.rate_hz + plant.latency, plant.discretisation).phase_margin
+    radius = plant.sampled(design, axis).spectral_radius()
+    if radius >= MAX_RADIUS:
+        found.append((f"{name}: sampled loop max |z| = {radius:.4f} >= {MAX_RADIUS} (not certified)",
+                      1.0 + min(10.0, radius - MAX_RADIUS)))
+    pm = plant.phase_margin(design, axis)[0]
     wanted = problem.min_phase_margin_deg
     if pm is None or pm < wanted:
         found.append((f"{name}: phase margin {'-' if pm is None else f'{pm:.1f}'} deg < "
@@ -272,10 +366,13 @@ def _violations(design, axis, problem, plant, margin) -> list[tuple[str, float]]
 
 
 def predicted_noise(design: AxisDesign, axis: int, plant: Plant) -> float:
-    """Closed-loop RMS torque [N m] from the configured attitude noise on ``axis``."""
-    return closed_loop_torque_noise_rms(design, plant.noise[axis], plant.rate_hz,
-                                        plant.inertia[axis], plant.motor_lag, plant.latency,
-                                        plant.discretisation)
+    """Closed-loop RMS torque [N m] from the configured attitude noise on ``axis`` (in ``rates``
+    mode the torque the law asks the rate loop for)."""
+    if plant.rate_loop is None:
+        return closed_loop_torque_noise_rms(design, plant.noise[axis], plant.rate_hz,
+                                            plant.inertia[axis], plant.motor_lag, plant.latency,
+                                            plant.discretisation)
+    return loop_torque_noise_rms(plant.sampled(design, axis), plant.noise[axis])
 
 
 # ---------------------------------------------------------------------------------- costs
@@ -301,53 +398,83 @@ def linear_cost(design: AxisDesign, axis: int, problem: TuneProblem, plant: Plan
     costs = []
     amplitude = math.radians(STEP_DEG)
     for variant in _variants(problem.objective):
-        step = linear_step(design, plant.rate_hz,
-                           plant.inertia[axis] * variant.get("inertia_scale", 1.0),
-                           plant.motor_lag * variant.get("motor_lag_scale", 1.0),
-                           plant.latency + variant.get("latency", 0.0), plant.torque_limit[axis],
-                           amplitude, WINDOW_S)
-        if step is None:
+        loop = plant.sampled(design, axis, variant)
+        if loop.spectral_radius() >= 1.0:
             costs.append(DIVERGED_COST)
             continue
+        step = step_response(loop, 0, amplitude, torque_limit=[plant.torque_limit[axis]],
+                             horizon=WINDOW_S)
         costs.append(step_cost(problem.objective, step.settling_time, step.overshoot,
                                step.final_error, amplitude, design.stiffness, False))
     return max(costs)
 
 
 def harness_step(designs: list[AxisDesign], axis: int, problem: TuneProblem, variant: dict,
-                 hold: bool = False):
-    """Fly a 20 deg step on ``axis`` (or a level hold) with per-axis ``designs``; a RunMetrics
-    and the trace."""
+                 hold: bool = False, amplitude_deg: float = STEP_DEG, window_s: float = WINDOW_S):
+    """Fly a step of ``amplitude_deg`` on ``axis`` (or a level hold) with per-axis ``designs``
+    for ``window_s`` after it, in the problem's output mode; a RunMetrics and the trace."""
     from ni_mav.bench.control import build_plant
-    from ni_mav.control.ni import NIAttitudeController
     from sitl.harness.harness import run_closed_loop
     from sitl.harness.scenarios import Hold, Step, get_scenario
 
-    config, sitl_config = load(problem)
+    config, sitl_config, plant_model = problem_plant(problem)
     step_at = 0.2
     final = [0.0, 0.0, 0.0]
-    final[axis] = math.radians(STEP_DEG)
+    final[axis] = math.radians(amplitude_deg)
     scenario = get_scenario("roll-step").with_(
-        name=f"tune-{AXES[axis]}", axis=axis, duration=step_at + WINDOW_S,
+        name=f"tune-{AXES[axis]}", axis=axis, duration=step_at + window_s,
         reference=Hold() if hold else Step(step_at, tuple(final)),
-        description="tuner step", plant={k: v for k, v in variant.items() if k != "latency"},
+        description="tuner step",
+        plant={k: v for k, v in variant.items() if k not in ("latency", "torque_scale")},
         sensors={"attitude_latency": sitl_config.sensors.attitude_latency
-                 + variant.get("latency", 0.0)})
+                 + variant.get("latency", 0.0)},
+        torque_scale=variant.get("torque_scale", 1.0))
     if hold:
         scenario = replace(scenario, kind="disturbance")
-    c = config.controller
-    law = NIAttitudeController([d.kp for d in designs], [d.gamma for d in designs],
-                               [d.phi for d in designs], config.loop.rate_hz,
-                               torque_limit=c.torque_limit, discretisation=c.discretisation)
+    controller = _controller(designs, config, plant_model, sitl_config.plant.physics_rate_hz)
     plant = build_plant(problem.plant, config.airframe, sitl_config.plant, scenario)
     try:
-        trace = run_closed_loop(law, plant, config.airframe, scenario, sensors=sitl_config.sensors,
-                                rate_hz=config.loop.rate_hz,
+        trace = run_closed_loop(controller, plant, config.airframe, scenario,
+                                sensors=sitl_config.sensors, rate_hz=config.loop.rate_hz,
                                 physics_rate_hz=sitl_config.plant.physics_rate_hz,
                                 seed=problem.seed)
     finally:
         getattr(plant, "close", lambda: None)()
     return trace.metrics(axis), trace
+
+
+def _controller(designs: list[AxisDesign], config, plant: Plant, physics_rate_hz: float):
+    """The NI law with ``designs``; in ``rates`` mode flying through the plant's rate loop."""
+    from ni_mav.control.ni import NIAttitudeController
+    from sitl.harness.harness import RateSetpointAdapter
+
+    c = config.controller
+    law = NIAttitudeController([d.kp for d in designs], [d.gamma for d in designs],
+                               [d.phi for d in designs], config.loop.rate_hz,
+                               torque_limit=c.torque_limit, discretisation=c.discretisation)
+    if plant.rate_loop is None:
+        return law
+    return RateSetpointAdapter.through(law, config.airframe, plant.rate_loop,
+                                       config.output.max_rate, physics_rate_hz)
+
+
+def limit_cycle(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> str | None:
+    """The saturation check (module docstring): why ``designs`` limit-cycle or diverge on
+    ``axis`` after a step of :data:`SATURATION_STEP_FACTOR` x the tuning step, or None."""
+    amplitude = SATURATION_STEP_FACTOR * STEP_DEG
+    metrics, trace = harness_step(designs, axis, problem, {}, amplitude_deg=amplitude,
+                                  window_s=SATURATION_WINDOW_S)
+    if metrics.diverged:
+        return f"{AXES[axis]}: a {amplitude:g} deg step diverges"
+    tail = trace.t >= trace.t[-1] - LIMIT_CYCLE_TAIL_S
+    error = np.degrees(trace.attitude_true[tail, axis] - trace.reference[tail, axis])
+    residual = error - np.polyval(np.polyfit(trace.t[tail], error, 1), trace.t[tail])
+    swing = float(np.ptp(residual))
+    if swing > LIMIT_CYCLE_PP_DEG:
+        return (f"{AXES[axis]}: after a {amplitude:g} deg step the error still swings "
+                f"{swing:.2f} deg peak to peak (> {LIMIT_CYCLE_PP_DEG:g}) {SATURATION_WINDOW_S:g} s "
+                "later: a limit cycle")
+    return None
 
 
 def harness_cost(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> tuple[float, dict]:
@@ -379,6 +506,10 @@ class GroupResult:
     history: list[dict] = field(default_factory=list)
     start_metrics: dict | None = None
     best_metrics: dict | None = None
+    #: Candidates the saturation check turned down, and why.
+    refused: list[str] = field(default_factory=list)
+    #: Harness runs of the saturation check (on top of ``harness_runs``).
+    check_runs: int = 0
 
 
 class InfeasibleError(ValueError):
@@ -399,6 +530,8 @@ class _HarnessObjective:
         self.runs = 0
         self.best: tuple[float, AxisDesign, dict | None] | None = None
         self.history: list[dict] = []
+        self.seen: list[tuple[float, AxisDesign, dict | None]] = []
+        self.check_runs = 0
 
     def designs_with(self, design: AxisDesign) -> list[AxisDesign]:
         designs = list(self.base)
@@ -428,8 +561,25 @@ class _HarnessObjective:
     def remember(self, design: AxisDesign, cost: float, metrics: dict | None) -> None:
         """Record a feasible harness result; keep the best."""
         self.history.append({**design.as_dict(), "cost": cost})
+        self.seen.append((cost, design, metrics))
         if self.best is None or cost < self.best[0]:
             self.best = (cost, design, metrics)
+
+    def accept(self) -> list[str]:
+        """Keep as :attr:`best` the cheapest candidate that passes the saturation check
+        (:func:`limit_cycle`), trying at most :data:`SATURATION_TRIES`; what the turned-down
+        ones did. :attr:`best` is None when none passed."""
+        refused = []
+        for cost, design, metrics in sorted(self.seen, key=lambda seen: seen[0])[:SATURATION_TRIES]:
+            self.check_runs += 1
+            self.report(1)
+            reason = limit_cycle(self.designs_with(design), self.group.axes[0], self.problem)
+            if reason is None:
+                self.best = (cost, design, metrics)
+                return refused
+            refused.append(f"kp {design.kp:.4g}, g {design.g:.3g}, a {design.a:.4g}: {reason}")
+        self.best = None
+        return refused
 
     def __call__(self, x) -> float:
         return self.evaluate(self.coordinates.design(x))[0]
@@ -440,8 +590,7 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
     """Tune one group: linear global search, then harness refinement (module docstring).
 
     ``report(runs)`` is called after each harness evaluation with the runs it took."""
-    config, sitl_config = load(problem)
-    plant = Plant.of(config, sitl_config)
+    config, _, plant = problem_plant(problem)
     base = config_designs(config)
     axis = group.axes[0]
     coordinates = Coordinates.for_axis(problem.min_stiffness[axis], plant.noise[axis],
@@ -475,6 +624,9 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
                           "maxfev": 10 * budget, "xatol": 2e-3, "fatol": 2e-3})
     except _BudgetSpent:
         pass
+    refused = objective.accept() if objective.best is not None else []
+    if objective.best is None and refused:
+        raise InfeasibleError(f"{group.name}: every candidate limit-cycles: " + "; ".join(refused))
     if objective.best is None:
         closest = "; ".join(constraint_violations(linear_design, axis, problem, plant))
         raise InfeasibleError(f"{group.name}: no gains found that meet the constraints; the "
@@ -484,7 +636,7 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
     best_cost, best, best_metrics = objective.best
     return GroupResult(group, start, best, start_cost, best_cost, start_violations,
                        linear_design, float(found.fun), objective.runs, objective.history,
-                       start_metrics, best_metrics)
+                       start_metrics, best_metrics, refused, objective.check_runs)
 
 
 def _initial_simplex(x0: np.ndarray, step: float) -> np.ndarray:
@@ -510,6 +662,11 @@ class TuneResult:
     wall_time_s: float = 0.0
 
 
+def group_budget(problem: TuneProblem, groups: int) -> int:
+    """Harness runs of each group's search (the saturation check comes on top)."""
+    return max(2 * len(_variants(problem.objective)), problem.budget // groups)
+
+
 def _group_worker(args) -> GroupResult:
     problem, group, budget, queue = args
     try:
@@ -531,10 +688,9 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
     import time
 
     started = time.perf_counter()
-    config, sitl_config = load(problem)
-    plant = Plant.of(config, sitl_config)
+    config, _, plant = problem_plant(problem)
     groups = axis_groups(plant.inertia)
-    per_group = max(2 * len(_variants(problem.objective)), problem.budget // len(groups))
+    per_group = group_budget(problem, len(groups))
     workers = max(1, min(workers, len(groups), os.cpu_count() or 1))
     if workers == 1:
         results = [tune_group(problem, g, per_group,
@@ -562,15 +718,14 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
 # --------------------------------------------------------------------------------- reports
 def axis_summary(design: AxisDesign, axis: int, plant: Plant, problem: TuneProblem) -> dict:
     """Gains, constraints and linear predictions of one axis (SI)."""
-    margins = loop_margins(design, plant.rate_hz, plant.inertia[axis], plant.motor_lag,
-                           1.0 / plant.rate_hz + plant.latency, plant.discretisation)
+    margin, crossover = plant.phase_margin(design, axis)
     return {**design.as_dict(), "axis": AXES[axis],
             "torque_noise_rms": predicted_noise(design, axis, plant),
             "open_loop_noise_rms": torque_noise_rms(design, plant.noise[axis], plant.rate_hz,
                                                     plant.discretisation),
             "torque_noise_budget": problem.noise_budget * plant.torque_limit[axis],
             "disturbance_error": DISTURBANCE_NM / design.stiffness,
-            "crossover": margins.crossover, "phase_margin_deg": margins.phase_margin,
+            "crossover": crossover, "phase_margin_deg": margin,
             "violations": constraint_violations(design, axis, problem, plant, margin=1.0)}
 
 

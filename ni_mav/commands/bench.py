@@ -30,10 +30,16 @@ simulated time, one sample of compute delay, the airframe's mixer) and tabulate 
 settling, overshoot, steady-state and RMS error, peak torque, time in saturation, control effort,
 divergence, and settling time over the torque-limited time-optimal bound.
 
+ni-rates and ni-rates-ardupilot fly the NI law in rates mode (body-rate set-points) through PX4's
+and ArduCopter's default rate loops as the SITL runs them, with the gains of the rates configs
+made for each (--rates-config, --ardupilot-config; default the installed ni-f450-rates.toml and
+ni-f450-ardupilot.toml), since the torque-loop gains of --config are not made for that loop.
+
 examples:
   ni-mav bench control --quick
   ni-mav bench control --json bench.json --plots bench-plots/
   ni-mav bench control --controllers ni,px4 --scenarios roll-step,gyro-dead --plant jsbsim
+  ni-mav bench control --controllers ni-rates --rates-config tuned-rates.toml
   ni-mav bench control --list
 """
 
@@ -143,7 +149,12 @@ def _add_control(kinds) -> None:
     p.add_argument("--sitl-config", metavar="FILE", help="SITL config for the sensor model and "
                    "plant settings (default: the installed sitl-f450.toml)")
     p.add_argument("--controllers", type=_csv, metavar="A,B,...",
-                   help="controllers (default ni,px4,lead-pd,lizarralde-wen,ni-rates; also ardupilot)")
+                   help="controllers (default ni,ni-raw,px4,lead-pd,lizarralde-wen,ni-rates,"
+                        "ni-rates-ardupilot; also ardupilot)")
+    p.add_argument("--rates-config", metavar="FILE", help="the config ni-rates flies (default: "
+                   "the installed ni-f450-rates.toml)")
+    p.add_argument("--ardupilot-config", metavar="FILE", help="the config ni-rates-ardupilot "
+                   "flies (default: the installed ni-f450-ardupilot.toml)")
     p.add_argument("--scenarios", type=_csv, metavar="A,B,...",
                    help="cases to run (default all; --list shows them)")
     p.add_argument("--list", action="store_true", help="list the cases and controllers and exit")
@@ -244,7 +255,9 @@ def _run_control(args) -> int:
     config_path, sitl_path = _default_paths(args.config, args.sitl_config)
     config, sitl_config = control.load_configs(config_path, sitl_path)
     seed = sitl_config.sensors.seed if args.seed is None else args.seed
-    settings = control.BenchSettings(config_path, sitl_path, args.plant, seed)
+    settings = control.BenchSettings(config_path, sitl_path, args.plant, seed,
+                                     rates_config_path=str(args.rates_config or ""),
+                                     ardupilot_config_path=str(args.ardupilot_config or ""))
     bar = ProgressBar(control.job_count(controllers, cases, settings), "bench control")
     result = control.run_control_bench(settings, controllers, cases, workers=args.workers,
                                        keep_curves=bool(args.plots),

@@ -21,12 +21,25 @@ Constraints, by construction or checked:
   torque noise  RMS torque from the attitude noise <= --noise-budget x the axis' torque limit
   damping       linear phase margin (motor lag, latency, compute delay) >= --min-phase-margin
 
-Objectives: settling (fastest 2% settling with overshoot <= 5%), balanced (settling + overshoot
-+ the steady error under 0.2 N m), robust (settling, worst case over +10 ms latency, inertia x1.5,
-motor lag x1.5).
+  certificate   the sampled loop's max |z| < 0.999 (what `ni-mav check` and the service refuse)
+  saturation    a 60 deg step must not limit-cycle: 4 s after it, the error (trend removed) swings
+                less than 1 deg peak to peak over 1.5 s; the cheapest candidate that passes wins
 
-Writes a copy of CONFIG with the [controller] kp, gamma, phi replaced (--out), checks that it loads
-and is certified (the same check as `ni-mav check`), and prints the before/after metrics.
+Objectives: settling (fastest 2% settling with overshoot <= 5%), balanced (settling + overshoot
++ the steady error under 0.2 N m), robust (settling, worst case over the nominal plant and the
+edges of the certificate's box: inertia x0.5 and x2, motor lag x2, +40 ms latency, torque x0.7
+and x1.4; 7 harness runs per candidate, so give it a larger --budget).
+
+Output modes: actuator (default) tunes the torque loop. rates tunes the NI law flying through the
+autopilot's rate loop (SET_ATTITUDE_TARGET body rates: PX4 v1.14+, ArduPilot): the loop the
+certificate models (`ni-mav check --output-mode rates`), from --autopilot-params FILE (a QGC
+.params or ArduPilot .parm saved from your vehicle) or the defaults of --autopilot (default the
+config's [link] autopilot, PX4 for "auto"). The harness then flies that autopilot's rate
+controller (PX4 RateControl, or ArduCopter's input_rate_bf + angle P + ATC_RAT PIDs) at its rate.
+
+Writes a copy of CONFIG with the [controller] kp, gamma, phi replaced (--out; in rates mode also
+[output] mode = "rates"), checks that it loads and is certified through the same loop (the check
+of `ni-mav check`), and prints the before/after metrics.
 --tradeoff instead prints, per disturbance stiffness, the best step the law can reach and its
 phase margin: why stiffness and speed cannot both be had with the configured delays.
 
@@ -34,6 +47,8 @@ examples:
   ni-mav tune configs/ni-f450.toml --out tuned.toml
   ni-mav tune configs/ni-f450.toml --objective robust --budget 160 --out robust.toml
   ni-mav tune configs/ni-f450.toml --tradeoff
+  ni-mav tune configs/ni-f450-rates.toml --output-mode rates --autopilot-params vehicle.params
+  ni-mav tune configs/ni-f450-ardupilot.toml --output-mode rates --autopilot ardupilot
 
 exit status: 0 tuned and certified, 1 no certified result, 2 usage or config error.
 """
@@ -64,6 +79,15 @@ def add_parser(subparsers) -> None:
                         help="plant the harness flies (default builtin)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="noise and optimiser seed (default 0)")
+    parser.add_argument("--output-mode", choices=("actuator", "rates"), default="actuator",
+                        help="the loop to tune: the torque loop (default) or the NI law through "
+                             "the autopilot's rate loop")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
+                        help="rates mode: that autopilot's default rate loop (default: the "
+                             "config's [link] autopilot, PX4 for auto)")
+    parser.add_argument("--autopilot-params", metavar="FILE",
+                        help="rates mode: the rate loop of a parameter file saved from the "
+                             "vehicle (QGC .params or ArduPilot .parm)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument("--tradeoff", action="store_true",
                         help="print the stiffness / phase-margin / settling trade-off and exit")
@@ -90,7 +114,9 @@ def run(args) -> int:
                               min_stiffness=stiffness, noise_budget=args.noise_budget,
                               min_phase_margin_deg=args.min_phase_margin,
                               plant=args.plant, seed=args.seed,
-                              linear_iterations=max(4, min(20, args.budget // 4)))
+                              linear_iterations=max(4, min(20, args.budget // 4)),
+                              output_mode=args.output_mode, autopilot=args.autopilot or "",
+                              autopilot_params=str(args.autopilot_params or ""))
     except ValueError as exc:
         print(f"ni-mav tune: {exc}", file=sys.stderr)
         return 2
@@ -100,6 +126,9 @@ def run(args) -> int:
     from ni_mav.bench.tuner import load
 
     load(problem)                      # config errors surface here (exit 2 via the CLI)
+    if args.tradeoff and problem.output_mode != "actuator":
+        print("ni-mav tune: --tradeoff studies the torque loop only", file=sys.stderr)
+        return 2
     if args.tradeoff:
         return _run_tradeoff(problem, args)
     return _run_tune(problem, args)
@@ -110,11 +139,14 @@ def _run_tune(problem, args) -> int:
     from ni_mav.bench import tuner
     from ni_mav.bench.table import ProgressBar, write_json
 
-    config, _ = tuner.load(problem)
-    plant = tuner.Plant.of(config, _)
+    try:
+        config, _, plant = tuner.problem_plant(problem)
+    except ValueError as exc:          # a parameter file of the other autopilot
+        print(f"ni-mav tune: {exc}", file=sys.stderr)
+        return 2
     _print_problem(problem, plant)
     groups = tuner.axis_groups(plant.inertia)
-    runs = max(2 * len(tuner._variants(problem.objective)), problem.budget // len(groups)) * len(groups)
+    runs = (tuner.group_budget(problem, len(groups)) + 1) * len(groups)
     bar = ProgressBar(runs, "tune (harness runs)")
     try:
         result = tuner.tune(problem, workers=args.workers, progress=lambda n: bar.advance(n))
@@ -124,15 +156,21 @@ def _run_tune(problem, args) -> int:
         return 1
     bar.close()
     out = Path(args.out or f"{Path(problem.config_path).stem}-tuned.toml")
-    write_tuned_config(Path(problem.config_path), out, result.tuned, _header(problem, result))
-    report = _verify(out)
+    write_tuned_config(Path(problem.config_path), out, result.tuned, _header(problem, result),
+                       output_mode="rates" if plant.rate_loop is not None else None)
+    report = _verify(out, plant.rate_loop)
     before_noise = tuner.evaluate_hold_noise(result.start, problem)
     after_noise = tuner.evaluate_hold_noise(result.tuned, problem)
     rows = _comparison_rows(result, before_noise, after_noise)
     print(_comparison_table(rows))
     print(f"\nwrote {out}: {'CERTIFIED' if report.certified else 'NOT CERTIFIED'}, "
           f"gamma = {report.gamma:.4f} (design limit {report.gamma_design_limit}); "
-          f"{sum(g.harness_runs for g in result.groups)} harness runs in {result.wall_time_s:.0f} s")
+          f"{sum(g.harness_runs for g in result.groups)} harness runs and "
+          f"{sum(g.check_runs for g in result.groups)} saturation checks in "
+          f"{result.wall_time_s:.0f} s")
+    for group in result.groups:
+        for refused in group.refused:
+            print(f"  LIMIT CYCLE, turned down: {group.group.name} {refused}")
     for failure in report.failures:
         print(f"  FAIL {failure}")
     violations = [v for row in rows if row["when"] == "after" for v in row["violations"]]
@@ -143,6 +181,7 @@ def _run_tune(problem, args) -> int:
                                "certified": report.certified, "gamma": report.gamma,
                                "out": str(out), "wall_time_s": result.wall_time_s,
                                "groups": [{"group": g.group.name, "harness_runs": g.harness_runs,
+                                           "check_runs": g.check_runs, "refused": g.refused,
                                            "start_cost": g.start_cost, "best_cost": g.best_cost,
                                            "linear_design": g.linear_design.as_dict(),
                                            "linear_cost": g.linear_cost, "history": g.history}
@@ -152,8 +191,10 @@ def _run_tune(problem, args) -> int:
 
 def _print_problem(problem, plant) -> None:
     noise = ", ".join(f"{math.degrees(n):g}" for n in plant.noise)
+    loop = ("the torque loop (actuator mode)" if plant.rate_loop is None else
+            f"rates mode through the {plant.rate_loop.describe()}")
     print(f"ni-mav tune: {problem.config_path} (objective {problem.objective}, budget "
-          f"{problem.budget} harness runs, {problem.plant} plant)\n"
+          f"{problem.budget} harness runs, {problem.plant} plant)\n  loop: {loop}\n"
           f"  loop {plant.rate_hz:g} Hz, inertia {list(plant.inertia)} kg m2, motor lag "
           f"{plant.motor_lag * 1000:g} ms, attitude latency {plant.latency * 1000:g} ms, "
           f"noise {noise} deg\n  constraints: gamma <= 0.95, kp - 1/phi >= "
@@ -164,18 +205,23 @@ def _print_problem(problem, plant) -> None:
 
 def _header(problem, result) -> str:
     stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+    loop = result.plant.rate_loop
+    through = ("" if loop is None else
+               f"# Output mode rates, through the {loop.flavour} rate loop of "
+               f"{problem.autopilot_params or 'the autopilot defaults'}.\n")
     return (f"# Tuned by `ni-mav tune` on {stamp}: objective {problem.objective}, "
-            f"{problem.budget} harness runs, {problem.plant} plant,\n"
+            f"{problem.budget} harness runs, {problem.plant} plant,\n{through}"
             f"# SITL config {problem.sitl_config_path}; min stiffness "
             f"{list(problem.min_stiffness)} N m/rad, noise budget {problem.noise_budget:g} x "
             f"torque limit.\n# Source: {problem.config_path}. Gamma written as its diagonal.\n")
 
 
-def _verify(out: Path):
+def _verify(out: Path, rate_loop=None):
+    """The certificate of the written file, through the rate loop it was tuned for."""
     from ni_mav.analysis.certificate import certify
     from ni_mav.config import load_config
 
-    return certify(load_config(out, certify=False))
+    return certify(load_config(out, certify=False), rate_loop)
 
 
 def _comparison_rows(result, before_noise, after_noise) -> list[dict]:
@@ -256,11 +302,14 @@ STEP_NOTE = "best 20 deg step per stiffness (linear search over gamma and Gamma 
 # ------------------------------------------------------------------------------- the file
 _SECTION = re.compile(r"^\s*\[([^\[\]]+)\]\s*(#.*)?$")
 _GAIN_KEY = re.compile(r"^(\s*)(kp|gamma|phi)(\s*=\s*)")
+_MODE_KEY = re.compile(r"^(\s*mode\s*=\s*)")
 _PATH_KEYS = {"airframe": "file", "link": "signing_key_file", "log": "dir"}
 
 
-def write_tuned_config(source: Path, out: Path, designs, header: str) -> Path:
-    """Copy ``source`` to ``out`` with the ``[controller]`` kp, gamma (diagonal), phi replaced.
+def write_tuned_config(source: Path, out: Path, designs, header: str,
+                       output_mode: str | None = None) -> Path:
+    """Copy ``source`` to ``out`` with the ``[controller]`` kp, gamma (diagonal), phi replaced,
+    and ``[output] mode`` set to ``output_mode`` when given (the mode the gains were tuned for).
 
     Comments and every other key are kept. When ``out`` is in another directory, relative paths
     (``[airframe] file``, ``[link] signing_key_file``, ``[log] dir``) that exist beside the source
@@ -269,7 +318,7 @@ def write_tuned_config(source: Path, out: Path, designs, header: str) -> Path:
     values = {"kp": [d.kp for d in designs], "gamma": [d.gamma for d in designs],
               "phi": [d.phi for d in designs]}
     lines = source.read_text().splitlines()
-    result, section, skipping = [], "", 0
+    result, section, skipping, wrote_mode = [], "", 0, False
     for line in lines:
         if skipping:                          # continuation lines of a multi-line gain value
             skipping += line.count("[") - line.count("]")
@@ -285,7 +334,14 @@ def write_tuned_config(source: Path, out: Path, designs, header: str) -> Path:
                           f"{_toml_list(values[gain.group(2)])}"
                           f"   # tuned ({_unit(gain.group(2))})")
             continue
+        if output_mode and section == "output" and _MODE_KEY.match(line):
+            continue                          # replaced under the section header
         result.append(_absolutise(line, section, source.parent, out.parent))
+        if output_mode and match and section == "output":
+            result.append(f'mode = "{output_mode}"   # the output mode these gains were tuned for')
+            wrote_mode = True
+    if output_mode and not wrote_mode:
+        result += ["", "[output]", f'mode = "{output_mode}"   # the output mode these gains were tuned for']
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(header + "\n".join(result) + "\n")
     return out

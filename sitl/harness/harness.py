@@ -317,6 +317,19 @@ class RateSetpointAdapter:
         return cls(ni_controller, airframe.control_effectiveness, rate_loop_p, max_rate,
                    rate_control)
 
+    @classmethod
+    def through(cls, ni_controller, airframe: Airframe, rate_loop, max_rate,
+                physics_rate_hz: float = 1000.0, service_rate_p=None) -> "RateSetpointAdapter":
+        """Through an autopilot's rate loop as a :class:`ni_mav.analysis.rate_loop.RateLoop` says
+        it is (PX4 or ArduPilot; :class:`sitl.harness.autopilot_rate_loop.AutopilotRateLoop`),
+        the set-points scaled as the service scales them: by that autopilot's mixer units and
+        ``service_rate_p`` (default the loop's ``K P``)."""
+        from sitl.harness.autopilot_rate_loop import AutopilotRateLoop
+
+        rate_control = AutopilotRateLoop(rate_loop, airframe, physics_rate_hz)
+        rate_p = rate_loop.proportional if service_rate_p is None else service_rate_p
+        return cls(ni_controller, rate_control.effectiveness, rate_p, max_rate, rate_control)
+
     def update(self, attitude, reference) -> np.ndarray:
         """NI torque -> body-rate set-point [rad/s]."""
         self.last_torque = self.ni.update(attitude, reference)
@@ -627,7 +640,11 @@ class _ClosedLoop:
     def _rate_loop(self, state, t, k, out) -> np.ndarray:
         fault = self.schedule.state(t) if self.schedule is not None else None
         gyro = self._read_gyro(state, t, fault)
-        normalised = self.controller.rate_control.update(self.applied[:3], gyro)
+        rate_control = self.controller.rate_control
+        if getattr(rate_control, "uses_attitude", False):      # ArduPilot's rate input
+            normalised = rate_control.update(self.applied[:3], gyro, state.quaternion)
+        else:
+            normalised = rate_control.update(self.applied[:3], gyro)
         controls = np.append(np.clip(normalised, -1.0, 1.0), self.applied[3])
         return self._mix(controls, k, out)
 
