@@ -21,6 +21,8 @@ Controllers (:data:`CONTROLLERS`)
 ``ni-rates-ardupilot``  the same through ArduCopter's default rate input (``input_rate_bf``, angle
                     P, ``ATC_RAT_*`` PIDs), with the ArduPilot config (``--ardupilot-config``,
                     default the installed ``ni-f450-ardupilot.toml``).
+``px4-tuned``       PX4's cascade with gains tuned for the airframe by ``ni-mav tune --peer px4``
+                    (``--px4-params``, default the installed ``px4-f450-tuned.params``); gyro.
 ``ardupilot``       (optional) ArduCopter's attitude + rate controllers with default gains; gyro.
 
 Scenarios (:func:`bench_scenarios`)
@@ -52,10 +54,11 @@ CONTROLLERS = {
     "ni-rates": "NI law (PX4 rates config) as rate set-points through PX4's rate loop (autopilot gyro)",
     "ni-rates-ardupilot": "NI law (ArduPilot config) as rate set-points through ArduCopter's rate "
                           "loop (autopilot gyro)",
+    "px4-tuned": "PX4 cascade, gains tuned for the airframe by the NI tuner's objective, gyro",
     "ardupilot": "ArduCopter attitude + rate cascade, default gains, gyro",
 }
-DEFAULT_CONTROLLERS = ("ni", "ni-raw", "px4", "lead-pd", "lizarralde-wen", "ni-rates",
-                       "ni-rates-ardupilot")
+DEFAULT_CONTROLLERS = ("ni", "ni-raw", "px4", "px4-tuned", "lead-pd", "lizarralde-wen",
+                       "ni-rates", "ni-rates-ardupilot")
 QUICK_CONTROLLERS = ("ni", "px4")
 QUICK_SCENARIOS = ("roll-step", "disturbance-step")
 #: The rates-mode controllers and the autopilot whose default rate loop each flies through.
@@ -190,6 +193,9 @@ class BenchSettings:
     rates_config_path, ardupilot_config_path : str
         The configs ``ni-rates`` and ``ni-rates-ardupilot`` fly (``""``: the installed
         ``ni-f450-rates.toml`` and ``ni-f450-ardupilot.toml``).
+    px4_params_path : str
+        The PX4 parameter file ``px4-tuned`` flies (``""``: the installed
+        ``px4-f450-tuned.params``).
     """
 
     config_path: str
@@ -198,6 +204,7 @@ class BenchSettings:
     seed: int = 0
     rates_config_path: str = ""
     ardupilot_config_path: str = ""
+    px4_params_path: str = ""
 
     def config_for(self, controller: str) -> str:
         """The service config whose gains ``controller`` flies."""
@@ -220,7 +227,15 @@ def load_configs(config_path: str, sitl_config_path: str):
     return load_config(config_path, certify=False), load_sitl_config(sitl_config_path)
 
 
-def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
+def px4_tuned_params_path() -> str:
+    """The installed ``px4-f450-tuned.params``."""
+    from importlib import resources
+
+    return str(resources.files("ni_mav.configs").joinpath("px4-f450-tuned.params"))
+
+
+def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float,
+                     px4_params: str = ""):
     """The bench controller ``name`` at ``rate_hz``, configured from the service config."""
     from ni_mav.control.baselines import make_controller
     from ni_mav.control.ni import NIAttitudeController
@@ -233,6 +248,11 @@ def build_controller(name: str, config, rate_hz: float, physics_rate_hz: float):
     if name == "ni":            # as the service flies it (the wrapper forwards torque_limit)
         return build_attitude_controller(config.controller, rate_hz,
                                          prefilter=config.reference.prefilter)
+    if name == "px4-tuned":
+        from ni_mav.bench.px4_tuner import read_params
+
+        gains = read_params(px4_params or px4_tuned_params_path())
+        return gains.cascade(config.airframe, rate_hz, torque_limit=ni.torque_limit)
     if name in RATES_AUTOPILOTS:
         from ni_mav.analysis.rate_loop import default_rate_loop
 
@@ -279,7 +299,8 @@ def run_job(job: Job) -> dict:
     scenario = job.case.scenario
     physics_rate = sitl_config.plant.physics_rate_hz
     rate_hz = scenario.rate_hz or config.loop.rate_hz
-    controller = build_controller(job.controller, config, rate_hz, physics_rate)
+    controller = build_controller(job.controller, config, rate_hz, physics_rate,
+                                  job.settings.px4_params_path)
     plant = build_plant(job.settings.plant, config.airframe, sitl_config.plant, scenario)
     try:
         trace = run_closed_loop(controller, plant, config.airframe, scenario,

@@ -47,11 +47,14 @@ class AxisDesign:
         DC-gain ratio ``1/(phi kp)`` in (0, 1); the certificate needs ``g <= 0.95``.
     a : float
         Filter pole ``Gamma phi`` [1/s].
+    ki : float
+        Integral gain on the attitude error [N m/(rad s)] (0: the paper's law).
     """
 
     kp: float
     g: float
     a: float
+    ki: float = 0.0
 
     @property
     def phi(self) -> float:
@@ -74,14 +77,15 @@ class AxisDesign:
         return 1.0 / (1.0 - self.g)
 
     @classmethod
-    def from_gains(cls, kp: float, gamma: float, phi: float) -> "AxisDesign":
+    def from_gains(cls, kp: float, gamma: float, phi: float, ki: float = 0.0) -> "AxisDesign":
         """From raw gains (``gamma`` the axis' diagonal entry)."""
-        return cls(kp=float(kp), g=1.0 / (float(phi) * float(kp)), a=float(gamma) * float(phi))
+        return cls(kp=float(kp), g=1.0 / (float(phi) * float(kp)), a=float(gamma) * float(phi),
+                   ki=float(ki))
 
     def as_dict(self) -> dict:
         """Raw and design values, for reports."""
         return {"kp": self.kp, "gamma": self.gamma, "phi": self.phi, "g": self.g, "a": self.a,
-                "stiffness": self.stiffness}
+                "ki": self.ki, "stiffness": self.stiffness}
 
 
 # ------------------------------------------------------------------------------------ noise

@@ -101,6 +101,13 @@ LIMIT_CYCLE_TAIL_S = 1.5
 LIMIT_CYCLE_PP_DEG = 1.0
 #: Candidates the saturation check may turn down before a group gives up.
 SATURATION_TRIES = 4
+#: ``--integral``: largest ki searched, as a multiple of kp [1/s].
+KI_MAX_RATIO = 0.5
+#: ``--integral``: the error left this long after the torque step [s] is priced beyond
+#: DISTURBANCE_TARGET_DEG at DISTURBANCE_PRICE seconds of cost per degree.
+DISTURBANCE_WINDOW_S = 2.0
+DISTURBANCE_TARGET_DEG = 0.3
+DISTURBANCE_PRICE = 1.0
 AXES = ("roll", "pitch", "yaw")
 
 
@@ -137,6 +144,9 @@ class TuneProblem:
         ``"px4"``, ``"ardupilot"`` or ``""``.
     autopilot_params : str
         Parameter file path or ``""``.
+    integral : bool
+        Also search the integral gain ki (beyond the paper) and price the error left
+        :data:`DISTURBANCE_WINDOW_S` after a torque step (module docstring).
     """
 
     config_path: str
@@ -152,6 +162,7 @@ class TuneProblem:
     output_mode: str = "actuator"
     autopilot: str = ""
     autopilot_params: str = ""
+    integral: bool = False
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -210,8 +221,8 @@ class Plant:
         return build([axis], [design.kp], [design.gamma], [design.phi],
                      [self.inertia[axis] * v.get("inertia_scale", 1.0)],
                      self.motor_lag * v.get("motor_lag_scale", 1.0), 1,
-                     self.latency + v.get("latency", 0.0), self.discretisation, None,
-                     v.get("torque_scale", 1.0))
+                     self.latency + v.get("latency", 0.0), self.discretisation,
+                     [design.ki] if design.ki > 0 else None, v.get("torque_scale", 1.0))
 
     def phase_margin(self, design: AxisDesign, axis: int) -> tuple[float | None, float | None]:
         """Phase margin [deg] and crossover [rad/s] of the nominal loop broken at the law's
@@ -273,7 +284,7 @@ def config_designs(config) -> list[AxisDesign]:
     """The config's gains per axis in design coordinates (Gamma's diagonal)."""
     c = config.controller
     gamma = np.diag(c.gamma_matrix)
-    return [AxisDesign.from_gains(c.kp[i], gamma[i], c.phi[i]) for i in range(3)]
+    return [AxisDesign.from_gains(c.kp[i], gamma[i], c.phi[i], c.ki[i]) for i in range(3)]
 
 
 # ------------------------------------------------------------------------------ coordinates
@@ -281,16 +292,24 @@ def config_designs(config) -> list[AxisDesign]:
 class Coordinates:
     """The unit cube <-> :class:`AxisDesign` map of one axis (module docstring).
 
-    ``x = (u_kp, u_g, u_a)``: ``kp = kp_lo (kp_hi/kp_lo)^u_kp``, ``g = G_MIN + u_g (g_hi(kp) - G_MIN)``
-    with ``g_hi(kp) = min(G_MAX, 1 - min_stiffness/kp)``, ``a`` log-uniform over :data:`POLE_RANGE`.
+    ``x = (u_kp, u_g, u_a[, u_ki])``: ``kp = kp_lo (kp_hi/kp_lo)^u_kp``,
+    ``g = G_MIN + u_g (g_hi(kp) - G_MIN)`` with ``g_hi(kp) = min(G_MAX, 1 - min_stiffness/kp)``,
+    ``a`` log-uniform over :data:`POLE_RANGE`, and with ``integral`` ``ki = KI_MAX_RATIO kp u_ki``.
     """
 
     kp_lo: float
     kp_hi: float
     min_stiffness: float
+    integral: bool = False
+
+    @property
+    def dimensions(self) -> int:
+        """3, or 4 with the integral gain."""
+        return 4 if self.integral else 3
 
     @classmethod
-    def for_axis(cls, min_stiffness: float, noise: float, noise_budget_nm: float) -> "Coordinates":
+    def for_axis(cls, min_stiffness: float, noise: float, noise_budget_nm: float,
+                 integral: bool = False) -> "Coordinates":
         """kp from just above what the stiffness floor needs up to what the noise budget allows
         (``RMS >= noise kp``, so ``kp <= budget / noise``)."""
         kp_lo = 1.001 * min_stiffness / (1.0 - G_MIN)
@@ -300,7 +319,7 @@ class Coordinates:
             raise ValueError(f"no gains meet both the stiffness floor {min_stiffness:g} N m/rad and "
                              f"the torque-noise budget {noise_budget_nm:.3g} N m at "
                              f"{math.degrees(noise):.3g} deg attitude noise")
-        return cls(kp_lo, kp_hi, min_stiffness)
+        return cls(kp_lo, kp_hi, min_stiffness, integral)
 
     def g_high(self, kp: float) -> float:
         # A hair inside both limits, so that the gains written with 10 digits still meet them.
@@ -312,7 +331,8 @@ class Coordinates:
         kp = self.kp_lo * (self.kp_hi / self.kp_lo) ** u[0]
         g = G_MIN + u[1] * (self.g_high(kp) - G_MIN)
         a = POLE_RANGE[0] * (POLE_RANGE[1] / POLE_RANGE[0]) ** u[2]
-        return AxisDesign(kp=float(kp), g=float(g), a=float(a))
+        ki = KI_MAX_RATIO * kp * u[3] if self.integral else 0.0
+        return AxisDesign(kp=float(kp), g=float(g), a=float(a), ki=float(ki))
 
     def point(self, design: AxisDesign) -> np.ndarray:
         """The unit-cube point nearest to ``design`` (clipped into the box)."""
@@ -321,7 +341,8 @@ class Coordinates:
         span = self.g_high(kp) - G_MIN
         u_g = (design.g - G_MIN) / span if span > 0 else 0.0
         u_a = math.log(design.a / POLE_RANGE[0]) / math.log(POLE_RANGE[1] / POLE_RANGE[0])
-        return np.clip([u_kp, u_g, u_a], 0.0, 1.0)
+        point = [u_kp, u_g, u_a] + ([design.ki / (KI_MAX_RATIO * kp)] if self.integral else [])
+        return np.clip(point, 0.0, 1.0)
 
 
 # -------------------------------------------------------------------------------- constraints
@@ -377,26 +398,54 @@ def predicted_noise(design: AxisDesign, axis: int, plant: Plant) -> float:
 
 # ---------------------------------------------------------------------------------- costs
 def step_cost(objective: str, settling: float | None, overshoot: float, final_error: float,
-              amplitude: float, stiffness: float, diverged: bool) -> float:
-    """The objective of one step (module docstring); ``final_error`` [rad] prices no settling."""
+              amplitude: float, disturbance_deg: float, diverged: bool) -> float:
+    """The objective of one step (module docstring); ``final_error`` [rad] prices no settling,
+    ``disturbance_deg`` is the error left after the torque step (:func:`disturbance_nm`)."""
     if diverged:
         return DIVERGED_COST
     if settling is None:
         settling = WINDOW_S * (1.1 + min(1.0, abs(final_error) / abs(amplitude)))
     if objective == "balanced":
-        disturbance_error_deg = math.degrees(DISTURBANCE_NM / stiffness)
-        return settling + 5.0 * overshoot + 0.1 * disturbance_error_deg
+        return settling + 5.0 * overshoot + 0.1 * disturbance_deg
     return settling + 20.0 * max(0.0, overshoot - OVERSHOOT_TARGET)
+
+
+def disturbance_nm(axis: int, plant: Plant) -> float:
+    """The torque step of the disturbance terms [N m]: 0.2 N m on roll (the bench's
+    ``disturbance-step``), scaled by the torque limit on the other axes."""
+    return DISTURBANCE_NM * plant.torque_limit[axis] / plant.torque_limit[0]
+
+
+def predicted_disturbance_deg(design: AxisDesign, axis: int, plant: Plant) -> float:
+    """The error left :data:`DISTURBANCE_WINDOW_S` after the torque step [deg], estimated:
+    ``d / stiffness``, decaying as ``exp(-t ki / stiffness)`` with the integral (its slow pole
+    in a loop much faster than it)."""
+    steady = disturbance_nm(axis, plant) / design.stiffness
+    return math.degrees(steady * math.exp(-DISTURBANCE_WINDOW_S * design.ki / design.stiffness))
+
+
+def integral_cost(problem: TuneProblem, disturbance_deg: float) -> float:
+    """With ``integral``: the price of the error left after the torque step beyond target."""
+    if not problem.integral:
+        return 0.0
+    return DISTURBANCE_PRICE * max(0.0, disturbance_deg - DISTURBANCE_TARGET_DEG)
 
 
 def _variants(objective: str) -> tuple[dict, ...]:
     return ROBUST_VARIANTS if objective == "robust" else ({},)
 
 
+def runs_per_candidate(problem: TuneProblem) -> int:
+    """Harness runs one candidate costs: one per plant of the objective, plus the torque step
+    with ``integral``."""
+    return len(_variants(problem.objective)) + int(problem.integral)
+
+
 def linear_cost(design: AxisDesign, axis: int, problem: TuneProblem, plant: Plant) -> float:
     """The objective on the sampled linear loop (no harness run)."""
     costs = []
     amplitude = math.radians(STEP_DEG)
+    disturbance = predicted_disturbance_deg(design, axis, plant)
     for variant in _variants(problem.objective):
         loop = plant.sampled(design, axis, variant)
         if loop.spectral_radius() >= 1.0:
@@ -405,17 +454,28 @@ def linear_cost(design: AxisDesign, axis: int, problem: TuneProblem, plant: Plan
         step = step_response(loop, 0, amplitude, torque_limit=[plant.torque_limit[axis]],
                              horizon=WINDOW_S)
         costs.append(step_cost(problem.objective, step.settling_time, step.overshoot,
-                               step.final_error, amplitude, design.stiffness, False))
-    return max(costs)
+                               step.final_error, amplitude, disturbance, False))
+    return max(costs) + integral_cost(problem, disturbance)
 
 
 def harness_step(designs: list[AxisDesign], axis: int, problem: TuneProblem, variant: dict,
                  hold: bool = False, amplitude_deg: float = STEP_DEG, window_s: float = WINDOW_S):
     """Fly a step of ``amplitude_deg`` on ``axis`` (or a level hold) with per-axis ``designs``
     for ``window_s`` after it, in the problem's output mode; a RunMetrics and the trace."""
+    return fly(lambda config, plant, physics_hz: _controller(designs, config, plant, physics_hz),
+               axis, problem, variant, hold, amplitude_deg, window_s)
+
+
+def fly(make_controller, axis: int, problem: TuneProblem, variant: dict, hold: bool = False,
+        amplitude_deg: float = STEP_DEG, window_s: float = WINDOW_S,
+        torque_step_nm: float | None = None):
+    """Fly the tuner's step (or a level hold, with ``torque_step_nm`` a hold with that torque
+    step on ``axis`` at 0.2 s) with ``make_controller(config, plant, physics_rate_hz)`` on the
+    problem's plant with a variant's changes; a RunMetrics and the trace."""
     from ni_mav.bench.control import build_plant
     from sitl.harness.harness import run_closed_loop
     from sitl.harness.scenarios import Hold, Step, get_scenario
+    from sitl.vehicle.faults import FaultEvent
 
     config, sitl_config, plant_model = problem_plant(problem)
     step_at = 0.2
@@ -429,9 +489,14 @@ def harness_step(designs: list[AxisDesign], axis: int, problem: TuneProblem, var
         sensors={"attitude_latency": sitl_config.sensors.attitude_latency
                  + variant.get("latency", 0.0)},
         torque_scale=variant.get("torque_scale", 1.0))
-    if hold:
+    if torque_step_nm is not None:
+        torque = [0.0, 0.0, 0.0]
+        torque[axis] = torque_step_nm
+        scenario = scenario.with_(reference=Hold(), event_time=step_at, faults=(FaultEvent(
+            at=step_at, kind="torque_step", duration=0.0, value=tuple(torque)),))
+    if hold or torque_step_nm is not None:
         scenario = replace(scenario, kind="disturbance")
-    controller = _controller(designs, config, plant_model, sitl_config.plant.physics_rate_hz)
+    controller = make_controller(config, plant_model, sitl_config.plant.physics_rate_hz)
     plant = build_plant(problem.plant, config.airframe, sitl_config.plant, scenario)
     try:
         trace = run_closed_loop(controller, plant, config.airframe, scenario,
@@ -451,7 +516,8 @@ def _controller(designs: list[AxisDesign], config, plant: Plant, physics_rate_hz
     c = config.controller
     law = NIAttitudeController([d.kp for d in designs], [d.gamma for d in designs],
                                [d.phi for d in designs], config.loop.rate_hz,
-                               torque_limit=c.torque_limit, discretisation=c.discretisation)
+                               torque_limit=c.torque_limit, discretisation=c.discretisation,
+                               ki=[d.ki for d in designs], integral_limit=c.integral_limit)
     if plant.rate_loop is None:
         return law
     return RateSetpointAdapter.through(law, config.airframe, plant.rate_loop,
@@ -464,6 +530,11 @@ def limit_cycle(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> s
     amplitude = SATURATION_STEP_FACTOR * STEP_DEG
     metrics, trace = harness_step(designs, axis, problem, {}, amplitude_deg=amplitude,
                                   window_s=SATURATION_WINDOW_S)
+    return limit_cycle_of(metrics, trace, axis, amplitude)
+
+
+def limit_cycle_of(metrics, trace, axis: int, amplitude: float) -> str | None:
+    """Why a saturation-check flight (:func:`limit_cycle`) fails, or None."""
     if metrics.diverged:
         return f"{AXES[axis]}: a {amplitude:g} deg step diverges"
     tail = trace.t >= trace.t[-1] - LIMIT_CYCLE_TAIL_S
@@ -479,12 +550,34 @@ def limit_cycle(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> s
 
 def harness_cost(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> tuple[float, dict]:
     """The objective on the harness, and the nominal step's metrics."""
+    make = (lambda config, plant, hz: _controller(designs, config, plant, hz))
+    if problem.integral:
+        disturbance = flown_disturbance_deg(make, axis, problem)
+    else:
+        disturbance = predicted_disturbance_deg(designs[axis], axis, problem_plant(problem)[2])
+    cost, nominal = flown_cost(make, axis, problem, disturbance)
+    return cost + integral_cost(problem, disturbance), {**nominal, "disturbance_deg": disturbance}
+
+
+def flown_disturbance_deg(make_controller, axis: int, problem: TuneProblem) -> float:
+    """The error left :data:`DISTURBANCE_WINDOW_S` after the torque step, flown [deg]."""
+    plant = problem_plant(problem)[2]
+    _, trace = fly(make_controller, axis, problem, {}, window_s=DISTURBANCE_WINDOW_S,
+                   torque_step_nm=disturbance_nm(axis, plant))
+    return float(abs(np.degrees(trace.attitude_true[-1, axis] - trace.reference[-1, axis])))
+
+
+def flown_cost(make_controller, axis: int, problem: TuneProblem,
+               disturbance_deg: float) -> tuple[float, dict]:
+    """The objective flown with ``make_controller`` (see :func:`fly`) over the objective's
+    plants; ``disturbance_deg`` is the error left after the torque step (priced by
+    ``balanced``). The cost and the nominal step's metrics."""
     costs, nominal = [], None
     for variant in _variants(problem.objective):
-        metrics, _ = harness_step(designs, axis, problem, variant)
+        metrics, _ = fly(make_controller, axis, problem, variant)
         costs.append(step_cost(problem.objective, metrics.settling_time, metrics.overshoot or 0.0,
                                metrics.steady_state_error or 0.0, math.radians(STEP_DEG),
-                               designs[axis].stiffness, metrics.diverged))
+                               disturbance_deg, metrics.diverged))
         nominal = nominal or metrics.to_dict()
     return max(costs), nominal
 
@@ -540,7 +633,7 @@ class _HarnessObjective:
         return designs
 
     def evaluate(self, design: AxisDesign, force: bool = False) -> tuple[float, dict | None]:
-        key = (round(design.kp, 9), round(design.g, 9), round(design.a, 9))
+        key = (round(design.kp, 9), round(design.g, 9), round(design.a, 9), round(design.ki, 9))
         if key in self.cache:
             return self.cache[key]
         axis = self.group.axes[0]
@@ -550,7 +643,7 @@ class _HarnessObjective:
         elif self.runs >= self.budget and not (force and self.best is None):
             raise _BudgetSpent
         else:
-            runs = len(_variants(self.problem.objective))
+            runs = runs_per_candidate(self.problem)
             self.runs += runs
             result = harness_cost(self.designs_with(design), axis, self.problem)
             self.report(runs)
@@ -594,7 +687,8 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
     base = config_designs(config)
     axis = group.axes[0]
     coordinates = Coordinates.for_axis(problem.min_stiffness[axis], plant.noise[axis],
-                                       problem.noise_budget * plant.torque_limit[axis])
+                                       problem.noise_budget * plant.torque_limit[axis],
+                                       problem.integral)
     start = base[axis]
 
     def linear(x) -> float:
@@ -604,7 +698,7 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
             return 2 * DIVERGED_COST + excess
         return linear_cost(design, axis, problem, plant)
 
-    found = differential_evolution(linear, [(0.0, 1.0)] * 3, seed=problem.seed,
+    found = differential_evolution(linear, [(0.0, 1.0)] * coordinates.dimensions, seed=problem.seed,
                                    maxiter=problem.linear_iterations, popsize=8, tol=1e-4,
                                    init="latinhypercube", x0=coordinates.point(start),
                                    polish=False)
@@ -613,13 +707,14 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
     start_violations = constraint_violations(start, axis, problem, plant)
     # The start is always measured (the "before"); it competes only when it meets the constraints.
     start_cost, start_metrics = harness_cost(objective.designs_with(start), axis, problem)
-    objective.runs += len(_variants(problem.objective))
-    report(len(_variants(problem.objective)))
+    objective.runs += runs_per_candidate(problem)
+    report(runs_per_candidate(problem))
     if not start_violations:
         objective.remember(start, start_cost, start_metrics)
     try:
         objective.evaluate(linear_design, force=True)   # always one feasible candidate if it is
-        minimize(objective, found.x, method="Nelder-Mead", bounds=[(0.0, 1.0)] * 3,
+        minimize(objective, found.x, method="Nelder-Mead",
+                 bounds=[(0.0, 1.0)] * coordinates.dimensions,
                  options={"initial_simplex": _initial_simplex(found.x, 0.08),
                           "maxfev": 10 * budget, "xatol": 2e-3, "fatol": 2e-3})
     except _BudgetSpent:
@@ -664,7 +759,7 @@ class TuneResult:
 
 def group_budget(problem: TuneProblem, groups: int) -> int:
     """Harness runs of each group's search (the saturation check comes on top)."""
-    return max(2 * len(_variants(problem.objective)), problem.budget // groups)
+    return max(2 * runs_per_candidate(problem), problem.budget // groups)
 
 
 def _group_worker(args) -> GroupResult:
@@ -724,7 +819,7 @@ def axis_summary(design: AxisDesign, axis: int, plant: Plant, problem: TuneProbl
             "open_loop_noise_rms": torque_noise_rms(design, plant.noise[axis], plant.rate_hz,
                                                     plant.discretisation),
             "torque_noise_budget": problem.noise_budget * plant.torque_limit[axis],
-            "disturbance_error": DISTURBANCE_NM / design.stiffness,
+            "disturbance_error": math.radians(predicted_disturbance_deg(design, axis, plant)),
             "crossover": crossover, "phase_margin_deg": margin,
             "violations": constraint_violations(design, axis, problem, plant, margin=1.0)}
 

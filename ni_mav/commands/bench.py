@@ -149,12 +149,14 @@ def _add_control(kinds) -> None:
     p.add_argument("--sitl-config", metavar="FILE", help="SITL config for the sensor model and "
                    "plant settings (default: the installed sitl-f450.toml)")
     p.add_argument("--controllers", type=_csv, metavar="A,B,...",
-                   help="controllers (default ni,ni-raw,px4,lead-pd,lizarralde-wen,ni-rates,"
-                        "ni-rates-ardupilot; also ardupilot)")
+                   help="controllers (default ni,ni-raw,px4,px4-tuned,lead-pd,lizarralde-wen,"
+                        "ni-rates,ni-rates-ardupilot; also ardupilot)")
     p.add_argument("--rates-config", metavar="FILE", help="the config ni-rates flies (default: "
                    "the installed ni-f450-rates.toml)")
     p.add_argument("--ardupilot-config", metavar="FILE", help="the config ni-rates-ardupilot "
                    "flies (default: the installed ni-f450-ardupilot.toml)")
+    p.add_argument("--px4-params", metavar="FILE", help="the PX4 gains px4-tuned flies, a .params "
+                   "file from `ni-mav tune --peer px4` (default: the installed px4-f450-tuned.params)")
     p.add_argument("--scenarios", type=_csv, metavar="A,B,...",
                    help="cases to run (default all; --list shows them)")
     p.add_argument("--list", action="store_true", help="list the cases and controllers and exit")
@@ -257,7 +259,8 @@ def _run_control(args) -> int:
     seed = sitl_config.sensors.seed if args.seed is None else args.seed
     settings = control.BenchSettings(config_path, sitl_path, args.plant, seed,
                                      rates_config_path=str(args.rates_config or ""),
-                                     ardupilot_config_path=str(args.ardupilot_config or ""))
+                                     ardupilot_config_path=str(args.ardupilot_config or ""),
+                                     px4_params_path=str(args.px4_params or ""))
     bar = ProgressBar(control.job_count(controllers, cases, settings), "bench control")
     result = control.run_control_bench(settings, controllers, cases, workers=args.workers,
                                        keep_curves=bool(args.plots),

@@ -25,6 +25,11 @@ Constraints, by construction or checked:
   saturation    a 60 deg step must not limit-cycle: 4 s after it, the error (trend removed) swings
                 less than 1 deg peak to peak over 1.5 s; the cheapest candidate that passes wins
 
+--integral also searches the integral gain ki (0..0.5 kp; beyond the paper: the certificate puts
+the integrator in the sampled loop) and adds to the cost 1 s per degree of error left 2 s after a
+0.2 N m torque step (roll; scaled by the torque limit on yaw) beyond 0.3 deg, flown on the
+harness (one more run per candidate). Without it ki keeps the config's value.
+
 Objectives: settling (fastest 2% settling with overshoot <= 5%), balanced (settling + overshoot
 + the steady error under 0.2 N m), robust (settling, worst case over the nominal plant and the
 edges of the certificate's box: inertia x0.5 and x2, motor lag x2, +40 ms latency, torque x0.7
@@ -36,6 +41,11 @@ certificate models (`ni-mav check --output-mode rates`), from --autopilot-params
 .params or ArduPilot .parm saved from your vehicle) or the defaults of --autopilot (default the
 config's [link] autopilot, PX4 for "auto"). The harness then flies that autopilot's rate
 controller (PX4 RateControl, or ArduCopter's input_rate_bf + angle P + ATC_RAT PIDs) at its rate.
+
+--peer px4 tunes PX4's attitude P and rate PID (MC_ROLL_P, MC_ROLLRATE_P/I/D, ...; x1/4..x4 of
+PX4's defaults) for the same airframe, by the same objective, plants, saturation check and noise
+budget, on the harness alone (Nelder-Mead from PX4's defaults), and writes a QGroundControl
+.params file: the fair peer `ni-mav bench control --controllers px4-tuned` flies.
 
 Writes a copy of CONFIG with the [controller] kp, gamma, phi replaced (--out; in rates mode also
 [output] mode = "rates"), checks that it loads and is certified through the same loop (the check
@@ -49,6 +59,7 @@ examples:
   ni-mav tune configs/ni-f450.toml --tradeoff
   ni-mav tune configs/ni-f450-rates.toml --output-mode rates --autopilot-params vehicle.params
   ni-mav tune configs/ni-f450-ardupilot.toml --output-mode rates --autopilot ardupilot
+  ni-mav tune configs/ni-f450.toml --peer px4 --out px4-tuned.params
 
 exit status: 0 tuned and certified, 1 no certified result, 2 usage or config error.
 """
@@ -88,6 +99,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--autopilot-params", metavar="FILE",
                         help="rates mode: the rate loop of a parameter file saved from the "
                              "vehicle (QGC .params or ArduPilot .parm)")
+    parser.add_argument("--integral", action="store_true",
+                        help="also search ki (beyond the paper) and price the error left 2 s "
+                             "after a 0.2 N m torque step beyond 0.3 deg")
+    parser.add_argument("--peer", choices=("px4",),
+                        help="tune PX4's cascade instead of the NI law; writes a .params file")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument("--tradeoff", action="store_true",
                         help="print the stiffness / phase-margin / settling trade-off and exit")
@@ -116,7 +132,8 @@ def run(args) -> int:
                               plant=args.plant, seed=args.seed,
                               linear_iterations=max(4, min(20, args.budget // 4)),
                               output_mode=args.output_mode, autopilot=args.autopilot or "",
-                              autopilot_params=str(args.autopilot_params or ""))
+                              autopilot_params=str(args.autopilot_params or ""),
+                              integral=args.integral)
     except ValueError as exc:
         print(f"ni-mav tune: {exc}", file=sys.stderr)
         return 2
@@ -131,6 +148,8 @@ def run(args) -> int:
         return 2
     if args.tradeoff:
         return _run_tradeoff(problem, args)
+    if args.peer:
+        return _run_peer(problem, args)
     return _run_tune(problem, args)
 
 
@@ -187,6 +206,47 @@ def _run_tune(problem, args) -> int:
                                            "linear_cost": g.linear_cost, "history": g.history}
                                           for g in result.groups]})
     return 0 if report.certified and not violations else 1
+
+
+def _run_peer(problem, args) -> int:
+    from ni_mav.bench import px4_tuner
+    from ni_mav.bench.table import write_json
+
+    if problem.output_mode != "actuator":
+        print("ni-mav tune: --peer px4 tunes PX4's own cascade; drop --output-mode rates",
+              file=sys.stderr)
+        return 2
+    print(f"ni-mav tune --peer px4: PX4's cascade for {problem.config_path} (objective "
+          f"{problem.objective}, budget {problem.budget} harness runs)", file=sys.stderr)
+    try:
+        result = px4_tuner.tune_px4(problem, progress=lambda name: print(
+            f"  {name} tuned", file=sys.stderr))
+    except ValueError as exc:
+        print(f"ni-mav tune: {exc}", file=sys.stderr)
+        return 1
+    out = Path(args.out or f"{Path(problem.config_path).stem}-px4-tuned.params")
+    header = (f"PX4 cascade gains tuned by `ni-mav tune --peer px4` on "
+              f"{time.strftime('%Y-%m-%d %H:%M:%S')}\nfor {problem.config_path}'s airframe: "
+              f"objective {problem.objective}, {problem.budget} harness runs, SITL config "
+              f"{problem.sitl_config_path}.")
+    px4_tuner.write_params(out, result.tuned, header)
+    for record in result.groups:
+        metrics = record["best_metrics"] or {}
+        print(f"{record['group']}: cost {record['start_cost']:.3f} -> {record['best_cost']:.3f}; "
+              f"nominal 20 deg step settles in {_seconds(metrics.get('settling_time'))}, "
+              f"overshoot {100 * (metrics.get('overshoot') or 0):.1f} %")
+    for name, value in result.tuned.params().items():
+        print(f"  {name:16s} {value:.4g}")
+    print(f"\nwrote {out} ({result.wall_time_s:.0f} s)")
+    if args.json:
+        write_json(args.json, {"problem": problem, "start": result.start.params(),
+                               "tuned": result.tuned.params(), "groups": result.groups,
+                               "out": str(out), "wall_time_s": result.wall_time_s})
+    return 0
+
+
+def _seconds(value) -> str:
+    return "-" if value is None else f"{value:.3f} s"
 
 
 def _print_problem(problem, plant) -> None:
@@ -252,6 +312,7 @@ def _comparison_table(rows) -> str:
     columns = (Column("axes", "group"), Column("", "when"),
                Column("kp [N m/rad]", "kp", 1.0, "{:.2f}"), Column("Gamma", "gamma", 1.0, "{:.1f}"),
                Column("phi [rad/N m]", "phi", 1.0, "{:.5f}"),
+               Column("ki [N m/(rad s)]", "ki", 1.0, "{:.3g}"),
                Column("gamma=1/(phi kp)", "g", 1.0, "{:.4f}"),
                Column("kp-1/phi [N m/rad]", "stiffness", 1.0, "{:.3f}"),
                Column("noise RMS pred/meas [N m]",
@@ -261,7 +322,7 @@ def _comparison_table(rows) -> str:
                Column("crossover [rad/s]", "crossover", 1.0, "{:.1f}"),
                Column("settle 2% [s]", "settling_time", 1.0, "{:.3f}"),
                Column("overshoot [%]", "overshoot", 100.0, "{:.1f}"),
-               Column("ss err @0.2 N m [deg]", "disturbance_error", DEG, "{:.2f}"))
+               Column("err 2 s after torque step [deg]", "disturbance_error", DEG, "{:.2f}"))
     return records_table(rows, columns)
 
 
@@ -301,7 +362,7 @@ STEP_NOTE = "best 20 deg step per stiffness (linear search over gamma and Gamma 
 
 # ------------------------------------------------------------------------------- the file
 _SECTION = re.compile(r"^\s*\[([^\[\]]+)\]\s*(#.*)?$")
-_GAIN_KEY = re.compile(r"^(\s*)(kp|gamma|phi)(\s*=\s*)")
+_GAIN_KEY = re.compile(r"^(\s*)(kp|gamma|phi|ki)(\s*=\s*)")
 _MODE_KEY = re.compile(r"^(\s*mode\s*=\s*)")
 _PATH_KEYS = {"airframe": "file", "link": "signing_key_file", "log": "dir"}
 
@@ -316,15 +377,17 @@ def write_tuned_config(source: Path, out: Path, designs, header: str,
     are made absolute so the copy still finds them.
     """
     values = {"kp": [d.kp for d in designs], "gamma": [d.gamma for d in designs],
-              "phi": [d.phi for d in designs]}
+              "phi": [d.phi for d in designs], "ki": [d.ki for d in designs]}
+    wrote_ki = not any(d.ki > 0 for d in designs)        # a ki line is needed only if ki > 0
     lines = source.read_text().splitlines()
-    result, section, skipping, wrote_mode = [], "", 0, False
+    result, section, skipping, wrote_mode, seen = [], "", 0, False, set()
     for line in lines:
         if skipping:                          # continuation lines of a multi-line gain value
             skipping += line.count("[") - line.count("]")
             continue
         match = _SECTION.match(line)
         if match:
+            seen.add(section)
             section = match.group(1).strip()
         gain = _GAIN_KEY.match(line) if section == "controller" else None
         if gain:
@@ -333,13 +396,19 @@ def write_tuned_config(source: Path, out: Path, designs, header: str,
             result.append(f"{gain.group(1)}{gain.group(2)}{gain.group(3)}"
                           f"{_toml_list(values[gain.group(2)])}"
                           f"   # tuned ({_unit(gain.group(2))})")
+            wrote_ki = wrote_ki or gain.group(2) == "ki"
             continue
+        if match and section != "controller" and not wrote_ki and "controller" in seen:
+            result.append(f"ki = {_toml_list(values['ki'])}   # tuned ({_unit('ki')})")
+            wrote_ki = True
         if output_mode and section == "output" and _MODE_KEY.match(line):
             continue                          # replaced under the section header
         result.append(_absolutise(line, section, source.parent, out.parent))
         if output_mode and match and section == "output":
             result.append(f'mode = "{output_mode}"   # the output mode these gains were tuned for')
             wrote_mode = True
+    if not wrote_ki and section == "controller":          # [controller] was the last table
+        result.append(f"ki = {_toml_list(values['ki'])}   # tuned ({_unit('ki')})")
     if output_mode and not wrote_mode:
         result += ["", "[output]", f'mode = "{output_mode}"   # the output mode these gains were tuned for']
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -352,7 +421,7 @@ def _toml_list(values) -> str:
 
 
 def _unit(key: str) -> str:
-    return {"kp": "N m/rad", "gamma": "diagonal", "phi": "rad/(N m)"}[key]
+    return {"kp": "N m/rad", "gamma": "diagonal", "phi": "rad/(N m)", "ki": "N m/(rad s)"}[key]
 
 
 def _absolutise(line: str, section: str, source_dir: Path, out_dir: Path) -> str:

@@ -87,8 +87,28 @@ def test_step_cost_prices_divergence_overshoot_and_not_settling():
     assert tuner.step_cost("settling", 0.5, 0.04, 0.0, amplitude, 2.0, False) == 0.5
     assert tuner.step_cost("settling", 0.5, 0.10, 0.0, amplitude, 2.0, False) == pytest.approx(1.5)
     assert tuner.step_cost("settling", None, 0.0, 0.0, amplitude, 2.0, False) > tuner.WINDOW_S
-    stiff = tuner.step_cost("balanced", 0.5, 0.0, 0.0, amplitude, 4.0, False)
-    assert stiff < tuner.step_cost("balanced", 0.5, 0.0, 0.0, amplitude, 2.0, False)
+    stiff = tuner.step_cost("balanced", 0.5, 0.0, 0.0, amplitude, 1.0, False)   # 1 deg left
+    assert stiff < tuner.step_cost("balanced", 0.5, 0.0, 0.0, amplitude, 3.0, False)
+
+
+def test_the_integral_search_prices_the_error_left_after_the_torque_step():
+    plant = _plant()
+    coordinates = tuner.Coordinates.for_axis(1.0, math.radians(0.1), 0.227, integral=True)
+    assert coordinates.dimensions == 4
+    for x in np.random.default_rng(1).random((200, 4)):
+        design = coordinates.design(x)
+        assert 0.0 <= design.ki <= tuner.KI_MAX_RATIO * design.kp + 1e-12
+        assert coordinates.point(design) == pytest.approx(x)
+    paper = AxisDesign(30.0, 0.9, 100.0)                  # stiffness 3 N m/rad: 3.8 deg left
+    assert tuner.predicted_disturbance_deg(paper, 0, plant) == pytest.approx(
+        math.degrees(0.2 / 3.0))
+    integrating = AxisDesign(30.0, 0.9, 100.0, ki=3.0)    # exp(-2 s x 1/s) of it
+    assert tuner.predicted_disturbance_deg(integrating, 0, plant) == pytest.approx(
+        math.degrees(0.2 / 3.0) * math.exp(-2.0))
+    with_integral, without = _problem(integral=True), _problem()
+    assert tuner.integral_cost(without, 3.8) == 0.0
+    assert tuner.integral_cost(with_integral, 0.2) == 0.0
+    assert tuner.integral_cost(with_integral, 1.3) == pytest.approx(1.0)
 
 
 def test_roll_and_pitch_share_gains_only_with_equal_inertia():
