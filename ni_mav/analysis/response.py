@@ -79,7 +79,8 @@ def default_horizon(loop: SampledLoop) -> float:
 
 
 def simulate_step(loop: SampledLoop, axis: int, amplitude: float, horizon: float,
-                  torque_limit=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  torque_limit=None, reference_pole: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Simulate a reference step on one axis from rest.
 
     Parameters
@@ -94,6 +95,9 @@ def simulate_step(loop: SampledLoop, axis: int, amplitude: float, horizon: float
         Simulated time [s].
     torque_limit : array_like, shape (m,), optional
         Clip the torque like the controller does.
+    reference_pole : float, optional
+        The step shaped by the service's reference prefilter, sampled with this pole ``p``
+        (:class:`ni_mav.control.prefilter.ReferencePrefilter`): ``r_k = amplitude (1 - p^(k+1))``.
 
     Returns
     -------
@@ -107,15 +111,17 @@ def simulate_step(loop: SampledLoop, axis: int, amplitude: float, horizon: float
     mats = loop.matrices()
     f, e, p = mats["F"], mats["E"], mats["P"]
     torque_offset, advance_offset = mats["G"] @ reference, mats["R"] @ reference
+    shape = (np.ones(steps) if reference_pole is None
+             else 1.0 - float(reference_pole) ** np.arange(1, steps + 1))
     x = np.zeros(loop.states)
     theta, torque = np.empty(steps), np.empty(steps)
     minimum, maximum, negative = np.minimum, np.maximum, None if limit is None else -limit
     for k in range(steps):
         theta[k] = x[axis]
-        tau = f @ x + torque_offset
+        tau = f @ x + shape[k] * torque_offset
         if limit is not None:
             tau = minimum(maximum(tau, negative), limit)
-        x = p @ x + advance_offset + e @ tau
+        x = p @ x + shape[k] * advance_offset + e @ tau
         torque[k] = tau[axis]
     return np.arange(steps) * loop.period, theta, torque
 
@@ -173,7 +179,8 @@ def _settling(t: np.ndarray, y: np.ndarray, outside: np.ndarray) -> float | None
 
 
 def step_response(loop: SampledLoop, axis: int, amplitude: float, torque_limit=None,
-                  horizon: float | None = None) -> StepMetrics:
+                  horizon: float | None = None, reference_pole: float | None = None
+                  ) -> StepMetrics:
     """Metrics of a step on ``axis`` (linear if ``torque_limit`` is None, else clipped).
 
     Parameters
@@ -186,8 +193,10 @@ def step_response(loop: SampledLoop, axis: int, amplitude: float, torque_limit=N
         Torque clip per axis [N m].
     horizon : float, optional
         Simulated time [s]; :func:`default_horizon` if omitted.
+    reference_pole : float, optional
+        The step shaped by the reference prefilter (:func:`simulate_step`).
     """
     horizon = default_horizon(loop) if horizon is None else horizon
-    t, theta, torque = simulate_step(loop, axis, amplitude, horizon, torque_limit)
+    t, theta, torque = simulate_step(loop, axis, amplitude, horizon, torque_limit, reference_pole)
     limit = None if torque_limit is None else float(np.asarray(torque_limit, dtype=float)[axis])
     return step_metrics(t, theta, torque, amplitude, limit)

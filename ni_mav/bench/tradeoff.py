@@ -3,7 +3,9 @@
 The NI law's stiffness ``kp - 1/phi = kp (1 - g)`` and its lead ratio ``1/(1 - g)`` (capped at 20
 by the certificate's ``g <= 0.95``) tie stiffness to the crossover: a stiffer law needs a larger
 ``kp`` and so crosses over higher, where the motor lag and the delays eat the phase margin
-(:mod:`ni_mav.bench.design`). This sweep shows it with numbers, per stiffness.
+(:mod:`ni_mav.bench.design`). This sweep shows it with numbers, per stiffness. It studies the
+feedback loop, so the steps are the law's own, without the reference prefilter (which shapes the
+reference, not the loop).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def tradeoff(problem: TuneProblem, axis: int = 0, stiffness_values=TRADEOFF_STIF
     reported, not enforced (it caps kp, hence the stiffness reachable at a given lead).
     """
     config, sitl_config = load(problem)
-    plant = Plant.of(config, sitl_config)
+    plant = replace(Plant.of(config, sitl_config), prefilter=(False, False, False))
     amplitude = math.radians(STEP_DEG)
     base = config_designs(config)
     settling_problem = replace(problem, objective="settling")
@@ -50,7 +52,7 @@ def tradeoff(problem: TuneProblem, axis: int = 0, stiffness_values=TRADEOFF_STIF
                              plant.latency, plant.torque_limit[axis], amplitude, WINDOW_S)
         designs = list(base)
         designs[axis] = design
-        metrics, _ = harness_step(designs, axis, settling_problem, {})
+        metrics, _ = harness_step(designs, axis, settling_problem, {}, prefilter=False)
         rows.append({**axis_summary(design, axis, plant, problem), "linear_cost": best[0],
                      "linear_settling": None if linear is None else linear.settling_time,
                      "linear_overshoot": None if linear is None else linear.overshoot,

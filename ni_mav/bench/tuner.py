@@ -184,8 +184,9 @@ class TuneProblem:
 class Plant:
     """The physical quantities of the tuned loop, from the configs (SI).
 
-    ``rate_loop`` is the autopilot's rate loop in ``rates`` mode (None: the torque loop), and
-    ``effectiveness`` the torque per unit of that autopilot's mixer [N m] per axis.
+    ``rate_loop`` is the autopilot's rate loop in ``rates`` mode (None: the torque loop),
+    ``effectiveness`` the torque per unit of that autopilot's mixer [N m] per axis, and
+    ``prefilter`` the axes whose reference the service shapes (``[reference] prefilter``).
     """
 
     rate_hz: float
@@ -197,6 +198,7 @@ class Plant:
     discretisation: str
     rate_loop: RateLoop | None = None
     effectiveness: tuple | None = None
+    prefilter: tuple = (False, False, False)
 
     @classmethod
     def of(cls, config, sitl_config, rate_loop: RateLoop | None = None) -> "Plant":
@@ -210,7 +212,16 @@ class Plant:
                    latency=s.attitude_latency, noise=tuple(s.attitude_noise),
                    torque_limit=tuple(config.controller.torque_limit),
                    discretisation=config.controller.discretisation, rate_loop=rate_loop,
-                   effectiveness=effectiveness)
+                   effectiveness=effectiveness,
+                   prefilter=tuple(bool(b) for b in config.reference.prefilter))
+
+    def reference_pole(self, design: AxisDesign, axis: int) -> float | None:
+        """The sampled pole of the reference prefilter on ``axis`` (None: not shaped), as the
+        service builds it (:func:`ni_mav.control.prefilter.build_attitude_controller`)."""
+        zero = design.a * (1.0 - design.g)          # Gamma phi (1 - 1/(kp phi))
+        if not self.prefilter[axis] or zero <= 0.0:
+            return None
+        return math.exp(-zero / self.rate_hz)
 
     def sampled(self, design: AxisDesign, axis: int, variant: dict | None = None):
         """The sampled linear loop of ``design`` on ``axis`` (the torque loop, or the rates loop
@@ -452,18 +463,23 @@ def linear_cost(design: AxisDesign, axis: int, problem: TuneProblem, plant: Plan
             costs.append(DIVERGED_COST)
             continue
         step = step_response(loop, 0, amplitude, torque_limit=[plant.torque_limit[axis]],
-                             horizon=WINDOW_S)
+                             horizon=WINDOW_S, reference_pole=plant.reference_pole(design, axis))
         costs.append(step_cost(problem.objective, step.settling_time, step.overshoot,
                                step.final_error, amplitude, disturbance, False))
     return max(costs) + integral_cost(problem, disturbance)
 
 
 def harness_step(designs: list[AxisDesign], axis: int, problem: TuneProblem, variant: dict,
-                 hold: bool = False, amplitude_deg: float = STEP_DEG, window_s: float = WINDOW_S):
+                 hold: bool = False, amplitude_deg: float = STEP_DEG, window_s: float = WINDOW_S,
+                 prefilter: bool = True):
     """Fly a step of ``amplitude_deg`` on ``axis`` (or a level hold) with per-axis ``designs``
-    for ``window_s`` after it, in the problem's output mode; a RunMetrics and the trace."""
-    return fly(lambda config, plant, physics_hz: _controller(designs, config, plant, physics_hz),
-               axis, problem, variant, hold, amplitude_deg, window_s)
+    for ``window_s`` after it, in the problem's output mode (``prefilter=False``: the law without
+    the config's reference prefilter); a RunMetrics and the trace."""
+    def make(config, plant, physics_hz):
+        plant = plant if prefilter else replace(plant, prefilter=(False, False, False))
+        return _controller(designs, config, plant, physics_hz)
+
+    return fly(make, axis, problem, variant, hold, amplitude_deg, window_s)
 
 
 def fly(make_controller, axis: int, problem: TuneProblem, variant: dict, hold: bool = False,
@@ -509,15 +525,16 @@ def fly(make_controller, axis: int, problem: TuneProblem, variant: dict, hold: b
 
 
 def _controller(designs: list[AxisDesign], config, plant: Plant, physics_rate_hz: float):
-    """The NI law with ``designs``; in ``rates`` mode flying through the plant's rate loop."""
-    from ni_mav.control.ni import NIAttitudeController
+    """The NI law with ``designs`` as the service flies it (its reference prefilter as the config
+    says); in ``rates`` mode through the plant's rate loop."""
+    from ni_mav.control.prefilter import build_attitude_controller
     from sitl.harness.harness import RateSetpointAdapter
 
-    c = config.controller
-    law = NIAttitudeController([d.kp for d in designs], [d.gamma for d in designs],
-                               [d.phi for d in designs], config.loop.rate_hz,
-                               torque_limit=c.torque_limit, discretisation=c.discretisation,
-                               ki=[d.ki for d in designs], integral_limit=c.integral_limit)
+    gains = replace(config.controller, kp=tuple(d.kp for d in designs),
+                    gamma=tuple(tuple(d.gamma if i == j else 0.0 for j in range(3))
+                                for i, d in enumerate(designs)),
+                    phi=tuple(d.phi for d in designs), ki=tuple(d.ki for d in designs))
+    law = build_attitude_controller(gains, config.loop.rate_hz, prefilter=plant.prefilter)
     if plant.rate_loop is None:
         return law
     return RateSetpointAdapter.through(law, config.airframe, plant.rate_loop,

@@ -107,6 +107,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     parser.add_argument("--tradeoff", action="store_true",
                         help="print the stiffness / phase-margin / settling trade-off and exit")
+    parser.add_argument("--pareto", action="store_true",
+                        help="print the front of nominal settling against the worst edge of "
+                             "the certificate's box (roll), flown on the harness, and exit")
+    parser.add_argument("--plot", metavar="PNG", help="--pareto: also plot the front")
     parser.set_defaults(handler=run)
 
 
@@ -150,6 +154,8 @@ def run(args) -> int:
         return _run_tradeoff(problem, args)
     if args.peer:
         return _run_peer(problem, args)
+    if args.pareto:
+        return _run_pareto(problem, args)
     return _run_tune(problem, args)
 
 
@@ -206,6 +212,50 @@ def _run_tune(problem, args) -> int:
                                            "linear_cost": g.linear_cost, "history": g.history}
                                           for g in result.groups]})
     return 0 if report.certified and not violations else 1
+
+
+def _run_pareto(problem, args) -> int:
+    from ni_mav.bench import pareto
+    from ni_mav.bench.table import Column, ProgressBar, records_table, write_json
+
+    config, _, plant = tuner_plant(problem)
+    _print_problem(problem, plant)
+    bar = ProgressBar(pareto.FLOWN + 1, "pareto (front points flown)")
+    try:
+        result = pareto.pareto(problem, progress=lambda n: bar.advance(n))
+    except ValueError as exc:
+        bar.close()
+        print(f"ni-mav tune: {exc}", file=sys.stderr)
+        return 1
+    bar.close()
+    columns = (Column("kp", "kp", 1.0, "{:.3g}"), Column("gamma", "g", 1.0, "{:.2f}"),
+               Column("Gamma phi [1/s]", "a", 1.0, "{:.3g}"), Column("ki", "ki", 1.0, "{:.3g}"),
+               Column("linear nominal [s]", "linear_nominal", 1.0, "{:.3f}"),
+               Column("linear worst [s]", "linear_worst", 1.0, "{:.3f}"),
+               Column("harness settle [s]", "harness_settling", 1.0, "{:.3f}"),
+               Column("harness OS [%]", "harness_overshoot", 100.0, "{:.1f}"),
+               Column("harness worst [s]", "harness_worst", 1.0, "{:.3f}"),
+               Column("worst edge", "harness_worst_edge"))
+    flown = [row for row in result["front"] if "harness_worst" in row]
+    print(f"Roll axis: {len(result['front'])} front points from {result['searched']} weighted "
+          f"searches, {len(flown)} flown, then the config's gains. Costs: 2 % settling [s] + "
+          "20 s per unit of overshoot beyond 5 % (unsettled in 2.5 s: 2.75-5, diverged: 100).\n")
+    print(records_table(flown + [{**result["start"], "harness_worst_edge":
+                                  result["start"]["harness_worst_edge"] + " (config)"}], columns))
+    if args.plot:
+        pareto.plot_front(result, args.plot, f"{Path(problem.config_path).name}, "
+                          f"{problem.output_mode} mode: nominal vs worst box edge (roll)")
+        print(f"plot: {args.plot}", file=sys.stderr)
+    if args.json:
+        write_json(args.json, {"problem": problem, "plant": plant, **result})
+    return 0
+
+
+def tuner_plant(problem):
+    """``(config, sitl_config, plant)`` of a problem (:func:`ni_mav.bench.tuner.problem_plant`)."""
+    from ni_mav.bench.tuner import problem_plant
+
+    return problem_plant(problem)
 
 
 def _run_peer(problem, args) -> int:
