@@ -7,7 +7,8 @@ the step (or disturbance) on, in SI; this module converts to degrees and percent
   step cases ``settling [s] / overshoot [%]``, tracking ``RMS error [deg]``, disturbance
   ``steady-state / peak error [deg]``; ``DIVERGED`` when the run blew up.
 * :func:`detail_table` - one table per case, every metric, one row per controller.
-* :func:`target_checks` - the NI law against the project's targets.
+* :func:`target_checks` - the NI law (``ni``, ``ni-rates``) against the project's targets, beside
+  ``px4-tuned``.
 """
 
 from __future__ import annotations
@@ -19,10 +20,12 @@ from ni_mav.bench.table import Column, format_value, markdown_table, records_tab
 
 DEG = math.degrees(1.0)
 
-#: Targets for the NI law (default config, built-in F450, default sensor model, no gyro).
-TARGET_SETTLING_S = 0.45
-TARGET_OVERSHOOT = 0.05
-TARGET_DISTURBANCE_ERROR = math.radians(3.0)
+#: The control-quality targets (built-in F450, default sensor model) per controller: 20 deg roll
+#: step 2 % settling [s] and overshoot (fraction), the largest error from 2 s after the 0.2 N m
+#: torque step on [rad] (None: no target), and settling in every case run.
+TARGETS = {"ni": (0.35, 0.05, math.radians(0.3)), "ni-rates": (0.5, 0.05, None)}
+#: The peer whose value each target row shows beside the NI law's.
+PEER = "px4-tuned"
 
 
 def _metric(record: dict, key: str):
@@ -87,7 +90,7 @@ def full_report(result, meta: dict, checks: list[dict]) -> str:
              "", "Headline per cell: step `settling 2% / overshoot`, tracking `RMS error`, "
              "disturbance `steady-state / peak error`.", "", summary_table(result), ""]
     if checks:
-        lines += ["## NI targets", "", target_table(checks), ""]
+        lines += ["## Targets", "", target_table(checks), ""]
     for case in result.cases:
         bound = _bound(result, case)
         lines += [f"## {case.name}: {case.label}" + (f" (time-optimal bound {bound:.3f} s)"
@@ -105,45 +108,80 @@ def _bound(result, case) -> float | None:
 
 
 # ------------------------------------------------------------------------------------ targets
-def target_checks(result, controller: str = "ni") -> list[dict]:
-    """The NI law against the targets, for the cases that were run (empty if ``ni`` was not)."""
-    if controller not in result.controllers:
-        return []
+def target_checks(result) -> list[dict]:
+    """The NI controllers of :data:`TARGETS` that were run against their targets, for the cases
+    that were run; each row also carries :data:`PEER`'s value when it was run."""
     checks = []
-    roll = result.record("roll-step", controller)
-    if roll is not None:
-        settle, overshoot = _metric(roll, "settling_time"), _metric(roll, "overshoot")
-        checks.append(_check("20 deg roll step: 2% settling", settle, TARGET_SETTLING_S, "s",
-                             1.0, "{:.3f}"))
-        checks.append(_check("20 deg roll step: overshoot", overshoot, TARGET_OVERSHOOT, "%",
-                             100.0, "{:.1f}"))
-    disturbance = result.record("disturbance-step", controller)
-    if disturbance is not None:
-        error = _metric(disturbance, "steady_state_error")
-        checks.append(_check("0.2 N m torque step: |steady-state error|",
-                             None if error is None else abs(error), TARGET_DISTURBANCE_ERROR,
-                             "deg", DEG, "{:.2f}"))
-    records = [result.record(case.name, controller) for case in result.cases]
-    diverged = [r["scenario"] for r in records if r and r["diverged"]]
-    checks.append({"target": f"stable in every case run ({len(records)})",
-                   "value": "diverged: " + ", ".join(diverged) if diverged else "all stable",
-                   "limit": "no divergence", "passed": not diverged})
+    for controller, (settling, overshoot, late_error) in TARGETS.items():
+        if controller not in result.controllers:
+            continue
+        rows = _controller_checks(result, controller, settling, overshoot, late_error)
+        for row in rows:
+            row["controller"] = controller
+            row["target"] = f"{controller}: {row['target']}"
+        checks += rows
     return checks
 
 
-def _check(name: str, value, limit: float, unit: str, scale: float, fmt: str) -> dict:
+def _controller_checks(result, controller, settling, overshoot, late_error) -> list[dict]:
+    checks = []
+    peer = PEER if PEER in result.controllers else None
+    roll = result.record("roll-step", controller)
+    if roll is not None:
+        checks.append(_check("20 deg roll step: 2% settling", _metric(roll, "settling_time"),
+                             settling, "s", 1.0, "{:.3f}",
+                             _peer(result, peer, "roll-step", "settling_time")))
+        checks.append(_check("20 deg roll step: overshoot", _metric(roll, "overshoot"),
+                             overshoot, "%", 100.0, "{:.1f}",
+                             _peer(result, peer, "roll-step", "overshoot")))
+    disturbance = result.record("disturbance-step", controller)
+    if disturbance is not None and late_error is not None:
+        checks.append(_check("0.2 N m torque step: largest |error| from 2 s after it",
+                             _metric(disturbance, "late_error"), late_error, "deg", DEG, "{:.2f}",
+                             _peer(result, peer, "disturbance-step", "late_error")))
+    records = [result.record(case.name, controller) for case in result.cases]
+    failing = [r["scenario"] for r in records if r and _unsettled(r)]
+    checks.append({"target": f"settles in every case run ({len(records)})",
+                   "value": "not: " + ", ".join(failing) if failing else "all settle",
+                   "limit": "no divergence, every step settles", "passed": not failing,
+                   "peer": _peer_settles(result, peer)})
+    return checks
+
+
+def _unsettled(record: dict) -> bool:
+    """A run that diverged, or a step that never settled."""
+    return record["diverged"] or (record["metrics"]["kind"] == "step"
+                                  and record["metrics"].get("settling_time") is None)
+
+
+def _peer(result, peer, case: str, key: str):
+    record = result.record(case, peer) if peer else None
+    return None if record is None else _metric(record, key)
+
+
+def _peer_settles(result, peer) -> str:
+    if peer is None:
+        return "-"
+    failing = [c.name for c in result.cases
+               if (r := result.record(c.name, peer)) is not None and _unsettled(r)]
+    return "not: " + ", ".join(failing) if failing else "all settle"
+
+
+def _check(name: str, value, limit: float, unit: str, scale: float, fmt: str,
+           peer=None) -> dict:
     passed = value is not None and value <= limit
     return {"target": name, "value": format_value(value, scale, fmt) + f" {unit}"
             if value is not None else "not settled",
             "limit": f"<= {format_value(limit, scale, fmt)} {unit}", "passed": passed,
-            "value_si": value, "limit_si": limit}
+            "value_si": value, "limit_si": limit,
+            "peer": "-" if peer is None else format_value(peer, scale, fmt) + f" {unit}"}
 
 
 def target_table(checks: list[dict]) -> str:
     """Markdown table of :func:`target_checks`."""
-    return markdown_table(["target", "measured", "limit", "met"],
-                          [[c["target"], c["value"], c["limit"], "yes" if c["passed"] else "NO"]
-                           for c in checks], align=["l", "r", "l", "l"])
+    return markdown_table(["target", "measured", "limit", "met", PEER],
+                          [[c["target"], c["value"], c["limit"], "yes" if c["passed"] else "NO",
+                            c.get("peer", "-")] for c in checks], align=["l", "r", "l", "l", "r"])
 
 
 # -------------------------------------------------------------------------------------- JSON

@@ -9,7 +9,8 @@ the box's edges (:data:`ni_mav.bench.tuner.ROBUST_VARIANTS`). For each weight ``
 unit cube under the tuner's constraints (certificate, stiffness floor, torque-noise budget,
 phase-margin floor; few random gains meet them all, so sampling finds almost none). The
 non-dominated results form the front, and each is flown on the harness (nominal and every edge)
-to give the real numbers.
+to give the real numbers, the other axes at their own most robust linear design (the box's
+plants change every axis; the config's own gains are flown with the config's other axes).
 
 Costs are the tuner's (:func:`ni_mav.bench.tuner.step_cost`): the 2 % settling time [s] plus 20 s
 per unit of overshoot beyond 5 %; a step that does not settle in the 2.5 s window costs
@@ -70,17 +71,20 @@ def pareto(problem: tuner.TuneProblem, axis: int = 0, weights=WEIGHTS, flown: in
     on_front = front(costs)
     rows = [{**designs[i].as_dict(), "linear_nominal": float(costs[i, 0]),
              "linear_worst": float(costs[i, 1])} for i in on_front]
-    base = tuner.config_designs(config)
-    group = next(g for g in tuner.axis_groups(plant.inertia) if axis in g.axes)
+    groups = tuner.axis_groups(plant.inertia)
+    group = next(g for g in groups if axis in g.axes)
+    robust = replace(problem, objective="robust")
+    base = tuner.others_at([tuner.linear_search(robust, g) for g in groups if g != group], config)
     for row_index in _spread(len(rows), flown):
         design = designs[on_front[row_index]]
         rows[row_index].update(_flown(design, group, problem, base))
         if progress:
             progress(1)
+    own = tuner.config_designs(config)
     start = dict(zip(("linear_nominal", "linear_worst"),
-                     _linear_costs(base[axis], axis, problem, plant)))
+                     _linear_costs(own[axis], axis, problem, plant)))
     return {"front": rows, "searched": len(weights),
-            "start": {**base[axis].as_dict(), **start, **_flown(base[axis], group, problem, base)}}
+            "start": {**own[axis].as_dict(), **start, **_flown(own[axis], group, problem, own)}}
 
 
 def _scalarised(weight: float, coordinates, axis, problem, plant):

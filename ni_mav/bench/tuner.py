@@ -31,20 +31,23 @@ latency, motor lag) at the config's loop rate, with one sample of compute delay:
 ``settling``  ``t_s + 20 max(0, OS - 0.05)``: the fastest 2 % settling with overshoot <= 5 %.
 ``balanced``  ``t_s + 5 OS + 0.1 s/deg x (0.2 N m / stiffness)``: speed, overshoot and the
               steady error under the bench's 0.2 N m disturbance, traded.
-``robust``    the ``settling`` cost, worst case over the nominal plant, latency + 10 ms,
-              inertia x1.5 and motor lag x1.5 (4 runs per candidate).
+``robust``    the ``settling`` cost, worst case over the nominal plant and the edges of the
+              certificate's box (:data:`ROBUST_VARIANTS`: 7 runs per candidate); the groups
+              are then tuned in turn, yaw first (:func:`_tune_in_turn`).
 
 (``t_s`` [s] is the 2 % settling time, ``window`` plus a penalty when the step does not settle
 within the window; ``OS`` the overshoot fraction; a divergence costs 100.)
 
 How
 ---
-1. A global search on the sampled *linear* loop (:func:`ni_mav.bench.design.linear_step`:
+1. For every group, a global search on the sampled *linear* loop (:func:`ni_mav.bench.design.linear_step`:
    motor lag, latency, compute delay, torque clip) with :func:`scipy.optimize.differential_evolution`
    (fixed seed; the config's own gains are in the initial population). It costs no harness runs.
 2. A local refinement on the harness with bounded Nelder-Mead from that point, within the
    evaluation budget (``budget`` harness runs in all, shared by the groups, which run in
-   parallel processes).
+   parallel processes). While one group is refined the other axes fly their own linear result,
+   not the config's gains: the box's plants change every axis at once, and an axis left at gains
+   that fail there would spoil the group's flights through the coupling.
 3. The best candidate the harness saw - the config's own gains included, when they meet the
    constraints - is kept, so the result is never worse than the start on the objective.
 """
@@ -92,13 +95,15 @@ ROBUST_VARIANTS = ({}, {"inertia_scale": 0.5}, {"inertia_scale": 2.0}, {"motor_l
 #: The sampled loop must be inside this radius (the certificate refuses >= 1; the hair of margin
 #: keeps gains written with 10 digits certified).
 MAX_RADIUS = 0.99999
-#: Saturation check: a step this many times the tuning step, flown this long [s] after it; the
-#: last LIMIT_CYCLE_TAIL_S of the error, its linear trend removed, must stay within
-#: LIMIT_CYCLE_PP_DEG peak to peak (a slow approach passes, an oscillation does not).
+#: Saturation check: a step this many times the tuning step, flown this long [s] after it. The
+#: error of the last two LIMIT_CYCLE_TAIL_S windows, each with its linear trend removed, is a
+#: limit cycle when the last swings more than LIMIT_CYCLE_PP_DEG peak to peak and has not shrunk
+#: below LIMIT_CYCLE_DECAY of the one before (a slow approach or a decaying ring passes).
 SATURATION_STEP_FACTOR = 3.0
-SATURATION_WINDOW_S = 4.0
+SATURATION_WINDOW_S = 6.0
 LIMIT_CYCLE_TAIL_S = 1.5
 LIMIT_CYCLE_PP_DEG = 1.0
+LIMIT_CYCLE_DECAY = 0.7
 #: Candidates the saturation check may turn down before a group gives up.
 SATURATION_TRIES = 4
 #: ``--integral``: largest ki searched, as a multiple of kp [1/s].
@@ -554,15 +559,22 @@ def limit_cycle_of(metrics, trace, axis: int, amplitude: float) -> str | None:
     """Why a saturation-check flight (:func:`limit_cycle`) fails, or None."""
     if metrics.diverged:
         return f"{AXES[axis]}: a {amplitude:g} deg step diverges"
-    tail = trace.t >= trace.t[-1] - LIMIT_CYCLE_TAIL_S
-    error = np.degrees(trace.attitude_true[tail, axis] - trace.reference[tail, axis])
-    residual = error - np.polyval(np.polyfit(trace.t[tail], error, 1), trace.t[tail])
-    swing = float(np.ptp(residual))
-    if swing > LIMIT_CYCLE_PP_DEG:
+    end = trace.t[-1]
+    late = _swing_deg(trace, axis, end - LIMIT_CYCLE_TAIL_S, end)
+    early = _swing_deg(trace, axis, end - 2 * LIMIT_CYCLE_TAIL_S, end - LIMIT_CYCLE_TAIL_S)
+    if late > LIMIT_CYCLE_PP_DEG and late >= LIMIT_CYCLE_DECAY * early:
         return (f"{AXES[axis]}: after a {amplitude:g} deg step the error still swings "
-                f"{swing:.2f} deg peak to peak (> {LIMIT_CYCLE_PP_DEG:g}) {SATURATION_WINDOW_S:g} s "
-                "later: a limit cycle")
+                f"{late:.2f} deg peak to peak (> {LIMIT_CYCLE_PP_DEG:g}, {early:.2f} the "
+                f"{LIMIT_CYCLE_TAIL_S:g} s before) {SATURATION_WINDOW_S:g} s later: a limit cycle")
     return None
+
+
+def _swing_deg(trace, axis: int, start: float, end: float) -> float:
+    """Peak to peak [deg] of the error over ``[start, end)``, its linear trend removed."""
+    window = (trace.t >= start) & (trace.t < end)
+    t = trace.t[window]
+    error = np.degrees(trace.attitude_true[window, axis] - trace.reference[window, axis])
+    return float(np.ptp(error - np.polyval(np.polyfit(t, error, 1), t)))
 
 
 def harness_cost(designs: list[AxisDesign], axis: int, problem: TuneProblem) -> tuple[float, dict]:
@@ -695,18 +707,29 @@ class _HarnessObjective:
         return self.evaluate(self.coordinates.design(x))[0]
 
 
-def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
-               report=lambda runs: None) -> GroupResult:
-    """Tune one group: linear global search, then harness refinement (module docstring).
+@dataclass(frozen=True)
+class LinearResult:
+    """The linear global search of one group: the unit-cube point, its design and cost."""
 
-    ``report(runs)`` is called after each harness evaluation with the runs it took."""
-    config, _, plant = problem_plant(problem)
-    base = config_designs(config)
+    group: AxisGroup
+    x: tuple
+    design: AxisDesign
+    cost: float
+
+
+def group_coordinates(problem: TuneProblem, plant: Plant, group: AxisGroup) -> Coordinates:
+    """The search space of a group (its first axis' constraints)."""
     axis = group.axes[0]
-    coordinates = Coordinates.for_axis(problem.min_stiffness[axis], plant.noise[axis],
-                                       problem.noise_budget * plant.torque_limit[axis],
-                                       problem.integral)
-    start = base[axis]
+    return Coordinates.for_axis(problem.min_stiffness[axis], plant.noise[axis],
+                                problem.noise_budget * plant.torque_limit[axis], problem.integral)
+
+
+def linear_search(problem: TuneProblem, group: AxisGroup) -> LinearResult:
+    """Step 1 (module docstring): differential evolution on the sampled linear loop, from the
+    config's gains."""
+    config, _, plant = problem_plant(problem)
+    axis = group.axes[0]
+    coordinates = group_coordinates(problem, plant, group)
 
     def linear(x) -> float:
         design = coordinates.design(x)
@@ -717,22 +740,52 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
 
     found = differential_evolution(linear, [(0.0, 1.0)] * coordinates.dimensions, seed=problem.seed,
                                    maxiter=problem.linear_iterations, popsize=8, tol=1e-4,
-                                   init="latinhypercube", x0=coordinates.point(start),
+                                   init="latinhypercube",
+                                   x0=coordinates.point(config_designs(config)[axis]),
                                    polish=False)
-    linear_design = coordinates.design(found.x)
-    objective = _HarnessObjective(problem, plant, group, coordinates, base, budget, report)
+    return LinearResult(group, tuple(found.x), coordinates.design(found.x), float(found.fun))
+
+
+def others_at(linear: list[LinearResult], config) -> list[AxisDesign]:
+    """The per-axis designs the other groups fly while one group is refined on the harness:
+    each group's linear result (so that a plant at the box's edge does not fail through an axis
+    still at the config's gains; :data:`ROBUST_VARIANTS` change every axis at once)."""
+    designs = config_designs(config)
+    for result in linear:
+        for axis in result.group.axes:
+            designs[axis] = result.design
+    return designs
+
+
+def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
+               report=lambda runs: None, linear: LinearResult | None = None,
+               others: list[AxisDesign] | None = None) -> GroupResult:
+    """Tune one group: linear global search (or its ``linear`` result), then harness refinement
+    with the other axes at ``others`` (default the config's gains) (module docstring).
+
+    ``report(runs)`` is called after each harness evaluation with the runs it took."""
+    config, _, plant = problem_plant(problem)
+    axis = group.axes[0]
+    coordinates = group_coordinates(problem, plant, group)
+    start = config_designs(config)[axis]
+    linear = linear or linear_search(problem, group)
+    found_x, linear_design = np.asarray(linear.x), linear.design
+    objective = _HarnessObjective(problem, plant, group, coordinates,
+                                  others or config_designs(config), budget, report)
     start_violations = constraint_violations(start, axis, problem, plant)
-    # The start is always measured (the "before"); it competes only when it meets the constraints.
-    start_cost, start_metrics = harness_cost(objective.designs_with(start), axis, problem)
+    # The start is always measured (the "before", every axis at the config's gains); it competes
+    # only when it meets the constraints.
+    start_designs = config_designs(config)
+    start_cost, start_metrics = harness_cost(start_designs, axis, problem)
     objective.runs += runs_per_candidate(problem)
     report(runs_per_candidate(problem))
     if not start_violations:
         objective.remember(start, start_cost, start_metrics)
     try:
         objective.evaluate(linear_design, force=True)   # always one feasible candidate if it is
-        minimize(objective, found.x, method="Nelder-Mead",
+        minimize(objective, found_x, method="Nelder-Mead",
                  bounds=[(0.0, 1.0)] * coordinates.dimensions,
-                 options={"initial_simplex": _initial_simplex(found.x, 0.08),
+                 options={"initial_simplex": _initial_simplex(found_x, 0.08),
                           "maxfev": 10 * budget, "xatol": 2e-3, "fatol": 2e-3})
     except _BudgetSpent:
         pass
@@ -747,7 +800,7 @@ def tune_group(problem: TuneProblem, group: AxisGroup, budget: int,
                               "or --min-phase-margin, or raise --noise-budget")
     best_cost, best, best_metrics = objective.best
     return GroupResult(group, start, best, start_cost, best_cost, start_violations,
-                       linear_design, float(found.fun), objective.runs, objective.history,
+                       linear_design, linear.cost, objective.runs, objective.history,
                        start_metrics, best_metrics, refused, objective.check_runs)
 
 
@@ -779,11 +832,17 @@ def group_budget(problem: TuneProblem, groups: int) -> int:
     return max(2 * runs_per_candidate(problem), problem.budget // groups)
 
 
+def _linear_worker(args) -> LinearResult:
+    problem, group = args
+    return linear_search(problem, group)
+
+
 def _group_worker(args) -> GroupResult:
-    problem, group, budget, queue = args
+    problem, group, budget, queue, linear, others = args
     try:
         return tune_group(problem, group, budget,
-                          report=lambda runs: queue.put(runs) if queue else None)
+                          report=lambda runs: queue.put(runs) if queue else None,
+                          linear=linear, others=others)
     except InfeasibleError:
         raise
     except Exception as exc:    # e.g. ConfigError, which does not survive pickling back
@@ -804,13 +863,21 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
     groups = axis_groups(plant.inertia)
     per_group = group_budget(problem, len(groups))
     workers = max(1, min(workers, len(groups), os.cpu_count() or 1))
-    if workers == 1:
+    if problem.objective == "robust":
+        results = _tune_in_turn(problem, groups, per_group, workers, progress, config)
+    elif workers == 1:
+        linear = [linear_search(problem, g) for g in groups]
+        others = others_at(linear, config)
         results = [tune_group(problem, g, per_group,
-                              report=lambda runs: progress and progress(runs)) for g in groups]
+                              report=lambda runs: progress and progress(runs), linear=found,
+                              others=others) for g, found in zip(groups, linear)]
     else:
         with multiprocessing.Manager() as manager, ProcessPoolExecutor(workers) as pool:
+            linear = list(pool.map(_linear_worker, [(problem, g) for g in groups]))
+            others = others_at(linear, config)
             runs = manager.Queue()
-            futures = [pool.submit(_group_worker, (problem, g, per_group, runs)) for g in groups]
+            futures = [pool.submit(_group_worker, (problem, g, per_group, runs, found, others))
+                       for g, found in zip(groups, linear)]
             while not all(f.done() for f in futures):
                 try:
                     done = runs.get(timeout=0.2)
@@ -825,6 +892,28 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
         for axis in result.group.axes:
             tuned[axis] = result.best
     return TuneResult(problem, plant, results, start, tuned, time.perf_counter() - started)
+
+
+def _tune_in_turn(problem, groups, per_group, workers, progress, config) -> list[GroupResult]:
+    """``robust``: the groups one after the other, yaw first, each refined with the groups
+    before it at their tuned gains and the ones after at their linear result. At the box's
+    edges the axes couple through the torque clip (a stiff yaw that saturates at half the
+    inertia shakes roll and pitch), so each group must be flown with gains that hold there."""
+    if workers > 1:
+        with ProcessPoolExecutor(min(workers, len(groups))) as pool:
+            linear = list(pool.map(_linear_worker, [(problem, g) for g in groups]))
+    else:
+        linear = [linear_search(problem, g) for g in groups]
+    others = others_at(linear, config)
+    done = {}
+    for index in sorted(range(len(groups)), key=lambda i: -groups[i].axes[0]):
+        result = tune_group(problem, groups[index], per_group,
+                            report=lambda runs: progress and progress(runs),
+                            linear=linear[index], others=others)
+        for axis in result.group.axes:
+            others[axis] = result.best
+        done[index] = result
+    return [done[i] for i in range(len(groups))]
 
 
 # --------------------------------------------------------------------------------- reports

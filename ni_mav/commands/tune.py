@@ -22,8 +22,9 @@ Constraints, by construction or checked:
   damping       linear phase margin (motor lag, latency, compute delay) >= --min-phase-margin
 
   certificate   the sampled loop's max |z| < 0.999 (what `ni-mav check` and the service refuse)
-  saturation    a 60 deg step must not limit-cycle: 4 s after it, the error (trend removed) swings
-                less than 1 deg peak to peak over 1.5 s; the cheapest candidate that passes wins
+  saturation    a 60 deg step must not limit-cycle: 6 s after it, the error (trend removed) swings
+                less than 1 deg peak to peak over the last 1.5 s, or has shrunk below 0.7 of
+                the 1.5 s before; the cheapest candidate that passes wins
 
 --integral also searches the integral gain ki (0..0.5 kp; beyond the paper: the certificate puts
 the integrator in the sampled loop) and adds to the cost 1 s per degree of error left 2 s after a

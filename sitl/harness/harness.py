@@ -54,6 +54,8 @@ DIVERGENCE_TILT = math.radians(80.0)
 DIVERGENCE_RATE = 30.0
 #: Largest tilt the hover thrust compensates for (``1 / cos`` grows without bound) [rad].
 MAX_TILT_COMPENSATION = math.radians(60.0)
+#: Disturbance runs: ``late_error`` is the largest error from this long after the event on [s].
+LATE_ERROR_AFTER_S = 2.0
 #: Start height of offline runs [m]: high enough that no run reaches the ground.
 START_ALTITUDE = 100.0
 
@@ -182,8 +184,9 @@ class RunMetrics:
       overshoot (fraction of the step), steady-state error (mean of the last 10 %), RMS error,
       and the time-optimal bound for the axis' inertia, torque limit and motor lag.
     * ``tracking``: RMS and peak of the error; no step times, no steady state.
-    * ``disturbance``: peak deviation, steady-state error (mean of the last 10 %), and as
-      ``settling_time`` the time after which ``|e - e_ss|`` stays within 2 % of the peak deviation.
+    * ``disturbance``: peak deviation, steady-state error (mean of the last 10 %), as
+      ``settling_time`` the time after which ``|e - e_ss|`` stays within 2 % of the peak deviation,
+      and ``late_error`` the largest ``|e|`` from :data:`LATE_ERROR_AFTER_S` after the event on.
     * ``hold`` (every axis other than the scenario's): peak, RMS and steady-state error of the
       regulation, i.e. how much the manoeuvre disturbed it.
     """
@@ -202,6 +205,7 @@ class RunMetrics:
     diverged: bool
     time_optimal_bound: float | None = None
     settling_ratio: float | None = None
+    late_error: float | None = None
 
     def to_dict(self) -> dict:
         """Plain, JSON-ready dictionary."""
@@ -234,9 +238,12 @@ class RunMetrics:
                        **common)
         steady = metrics.steady_state_error(t, y, r)
         recovery = _recovery_time(t, error, steady, peak) if kind == "disturbance" else None
+        late = t >= t[0] + LATE_ERROR_AFTER_S
+        late_error = (float(np.max(np.abs(error[late])))
+                      if kind == "disturbance" and late.any() else None)
         return cls(rise_time=None, settling_time=recovery,
                    overshoot=None, steady_state_error=steady, rms_error=metrics.rms_error(t, y, r),
-                   peak_error=peak, diverged=diverged, **common)
+                   peak_error=peak, diverged=diverged, late_error=late_error, **common)
 
     @classmethod
     def _step(cls, trace, axis, t, y, r, torque, common) -> "RunMetrics":

@@ -78,20 +78,32 @@ def test_headline_cells_by_kind():
     assert control_report.headline(_record("step", diverged=True)) == "DIVERGED"
 
 
-def test_target_checks_pass_and_fail_on_the_numbers():
+def test_target_checks_pass_and_fail_on_the_numbers_beside_the_tuned_peer():
     cases = control.select_scenarios(["roll-step", "disturbance-step"])
-    result = control.ControlBenchResult(SETTINGS, ["ni"], cases)
+    result = control.ControlBenchResult(SETTINGS, ["ni", "ni-rates", "px4-tuned"], cases)
     result.records = [
         {"scenario": "roll-step", "controller": "ni",
-         **_record("step", settling_time=0.40, overshoot=0.08)},
+         **_record("step", settling_time=0.34, overshoot=0.08)},
         {"scenario": "disturbance-step", "controller": "ni",
-         **_record("disturbance", steady_state_error=math.radians(-2.5))}]
-    checks = {c["target"]: c["passed"] for c in control_report.target_checks(result)}
-    assert checks["20 deg roll step: 2% settling"] is True
-    assert checks["20 deg roll step: overshoot"] is False
-    assert checks["0.2 N m torque step: |steady-state error|"] is True
+         **_record("disturbance", late_error=math.radians(0.25))},
+        {"scenario": "roll-step", "controller": "ni-rates",
+         **_record("step", settling_time=None, overshoot=0.0)},
+        {"scenario": "disturbance-step", "controller": "ni-rates", **_record("disturbance")},
+        {"scenario": "roll-step", "controller": "px4-tuned",
+         **_record("step", settling_time=2.02, overshoot=0.01)},
+        {"scenario": "disturbance-step", "controller": "px4-tuned",
+         **_record("disturbance", late_error=math.radians(0.01))}]
+    checks = {c["target"]: c for c in control_report.target_checks(result)}
+    assert checks["ni: 20 deg roll step: 2% settling"]["passed"] is True       # <= 0.35 s
+    assert checks["ni: 20 deg roll step: 2% settling"]["peer"] == "2.020 s"
+    assert checks["ni: 20 deg roll step: overshoot"]["passed"] is False        # > 5 %
+    assert checks["ni: 0.2 N m torque step: largest |error| from 2 s after it"]["passed"] is True
+    assert checks["ni: settles in every case run (2)"]["passed"] is True
+    assert checks["ni-rates: 20 deg roll step: 2% settling"]["passed"] is False
+    assert checks["ni-rates: settles in every case run (2)"]["value"] == "not: roll-step"
+    assert not any(c.startswith("px4-tuned") for c in checks)
     result.records[1] = {**result.records[1], "diverged": True}
-    assert control_report.target_checks(result)[-1]["passed"] is False
+    assert control_report.target_checks(result)[3]["passed"] is False
 
 
 def test_build_plant_composes_scenario_scales_with_the_sitl_config():
