@@ -148,7 +148,7 @@ def tune_group(problem: tuner.TuneProblem, group: tuner.AxisGroup, budget: int,
     axis, seen, runs = group.axes[0], [], [0]
 
     def cost(x) -> float:
-        if runs[0] >= budget:
+        if runs[0] + 1 + len(tuner._variants(problem.objective)) > budget:
             raise tuner._BudgetSpent
         gains = gains_at(x, group, base)
         runs[0] += 1

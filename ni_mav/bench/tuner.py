@@ -1,10 +1,20 @@
 """``ni-mav tune``: optimise the NI gains per axis on the offline harness, certified by construction.
 
+The loop tuned
+--------------
+``actuator`` mode (default): the torque loop. ``rates`` mode: the NI law flying through the
+autopilot's rate loop (:mod:`ni_mav.analysis.rate_loop`: PX4's or ArduCopter's, from a saved
+parameter file or the defaults), the loop the rates certificate models; the harness then flies
+that autopilot's rate controller (:mod:`sitl.harness.autopilot_rate_loop`). Either way the law
+is flown as the service flies it, its reference through the config's zero-cancelling prefilter
+(:mod:`ni_mav.control.prefilter`), which the linear steps model too.
+
 What is optimised
 -----------------
 Per axis group - roll and pitch share gains when ``Ixx = Iyy`` (symmetry), yaw has its own - the
 design coordinates of :mod:`ni_mav.bench.design`: ``kp`` (log scale), the DC-gain ratio
-``g = 1/(phi kp)`` and the filter pole ``a = Gamma phi`` (log scale), mapped from the unit cube so
+``g = 1/(phi kp)`` and the filter pole ``a = Gamma phi`` (log scale), and with ``integral`` the
+integral gain ``ki`` (0 .. :data:`KI_MAX_RATIO` kp; beyond the paper), mapped from the unit cube so
 that every candidate satisfies, by construction,
 
 * the certificate's design limit ``gamma = max 1/(phi kp) = g <= 0.95`` (paper Assumption 4);
@@ -13,12 +23,16 @@ that every candidate satisfies, by construction,
 
 and is checked against
 
+* the certificate: the sampled loop's spectral radius below :data:`MAX_RADIUS` (the torque loop,
+  or the rates loop through the autopilot's);
+
 * a phase-margin floor (default 15 deg) of the linear loop with the motor lag, the latency and the
   compute delay (:func:`ni_mav.bench.design.loop_margins`): a 20 deg step saturates the torque,
   which hides the small-signal damping, so without it the optimiser may pick gains that ring
   after small disturbances;
 
-* the torque-noise budget: the RMS torque caused by the configured attitude noise must stay below
+* the torque-noise budget: the RMS torque (in rates mode the torque the law asks for) caused by
+  the configured attitude noise must stay below
   ``noise_budget`` x the axis' torque limit. The search uses the sampled closed loop's exact value
   for white noise (:func:`ni_mav.bench.design.closed_loop_torque_noise_rms`) with a
   :data:`NOISE_MARGIN` for the cross-axis coupling the single-axis model misses (rotor reaction
@@ -29,14 +43,22 @@ The objective is measured on a 20 deg step of the group's axis, flown by the off
 latency, motor lag) at the config's loop rate, with one sample of compute delay:
 
 ``settling``  ``t_s + 20 max(0, OS - 0.05)``: the fastest 2 % settling with overshoot <= 5 %.
-``balanced``  ``t_s + 5 OS + 0.1 s/deg x (0.2 N m / stiffness)``: speed, overshoot and the
-              steady error under the bench's 0.2 N m disturbance, traded.
+``balanced``  ``t_s + 5 OS + 0.1 s/deg x e_d``: speed, overshoot and the error ``e_d`` [deg]
+              left 2 s after the bench's 0.2 N m torque step (roll; scaled by the torque limit
+              on yaw), traded: ``d / stiffness`` without the integral.
 ``robust``    the ``settling`` cost, worst case over the nominal plant and the edges of the
               certificate's box (:data:`ROBUST_VARIANTS`: 7 runs per candidate); the groups
               are then tuned in turn, yaw first (:func:`_tune_in_turn`).
 
 (``t_s`` [s] is the 2 % settling time, ``window`` plus a penalty when the step does not settle
-within the window; ``OS`` the overshoot fraction; a divergence costs 100.)
+within the window; ``OS`` the overshoot fraction; a divergence costs 100.) With ``integral`` every
+objective adds :data:`DISTURBANCE_PRICE` s per degree of ``e_d`` beyond
+:data:`DISTURBANCE_TARGET_DEG` (the control-quality target), ``e_d`` estimated on the linear loop
+(:func:`predicted_disturbance_deg`) and flown on the harness (one more run per candidate).
+
+Acceptance: the cheapest candidate the harness saw that passes the saturation check
+(:func:`limit_cycle`: no limit cycle after a 60 deg step) is written; gains that limit-cycle at
+the torque clip, which the linear loop cannot see, are never handed out.
 
 How
 ---

@@ -277,9 +277,9 @@ def _run_peer(problem, args) -> int:
         return 1
     out = Path(args.out or f"{Path(problem.config_path).stem}-px4-tuned.params")
     header = (f"PX4 cascade gains tuned by `ni-mav tune --peer px4` on "
-              f"{time.strftime('%Y-%m-%d %H:%M:%S')}\nfor {problem.config_path}'s airframe: "
-              f"objective {problem.objective}, {problem.budget} harness runs, SITL config "
-              f"{problem.sitl_config_path}.")
+              f"{time.strftime('%Y-%m-%d %H:%M:%S')}\nfor the airframe of "
+              f"{Path(problem.config_path).name}: objective {problem.objective}, "
+              f"{problem.budget} harness runs, SITL config {Path(problem.sitl_config_path).name}.")
     px4_tuner.write_params(out, result.tuned, header)
     for record in result.groups:
         metrics = record["best_metrics"] or {}

@@ -1,8 +1,8 @@
 """Rates mode over real UDP: the service certifies its gains through the rate loop the vehicle
 reports, and what the certificate refuses is what misbehaves in flight.
 
-ArduCopter's default yaw loop on the F450 is lightly damped; the PX4 rates gains' yaw (kp 1.2)
-drives it unstable. The certificate says so from the parameters the SITL reports, and the flight
+ArduCopter's default yaw loop on the F450 is lightly damped; a yaw law of kp 1.2 (the PX4 rates
+config's yaw before it was tuned, certified on PX4's loop) drives it unstable. The certificate says so from the parameters the SITL reports, and the flight
 shows the limit cycle; the ArduPilot config's gains are certified and settle. On PX4 the
 service reads ``MC_*RATE_K`` and divides by ``K P``. A rate loop retuned in flight is certified
 again before the law flies it.
@@ -30,6 +30,19 @@ YAW_STEP = math.radians(20.0)
 STEP_AT, FLY_FOR = 1.0, 9.0          # s after engagement: the step, the end of the flight
 #: From this long after the step the yaw must have settled (the certified gains settle in ~5 s).
 SETTLED_AFTER = 6.0
+#: A yaw law (kp [N m/rad], Gamma, phi [rad/(N m)]) certified on PX4's default rate loop and not on
+#: ArduCopter's (max |z| 1.008), which limit-cycles there.
+CYCLING_YAW = (1.2, 10.0, 5.0)
+
+
+def with_yaw(config, kp: float, gamma: float, phi: float):
+    """``config`` with its yaw gains replaced (Gamma diagonal)."""
+    c = config.controller
+    gammas = [c.gamma_matrix[i, i] for i in range(3)]
+    controller = replace(c, kp=(*c.kp[:2], kp), phi=(*c.phi[:2], phi),
+                         gamma=tuple(tuple((gammas[:2] + [gamma])[i] if i == j else 0.0
+                                           for j in range(3)) for i in range(3)))
+    return config.with_overrides(controller=controller)
 
 
 def yaw_step_config(path, allow_uncertified: bool = False):
@@ -56,10 +69,12 @@ def fly_yaw_step(tmp_path, config, autopilot: str, caplog):
     return flight, float(np.degrees(np.ptp(yaw[late])))
 
 
-def test_px4_rates_yaw_gains_limit_cycle_on_ardupilot_and_the_certificate_says_so(tmp_path, caplog):
-    config = yaw_step_config(CONFIGS / "ni-f450-rates.toml", allow_uncertified=True)
+def test_a_yaw_certified_on_px4_limit_cycles_on_ardupilot_and_the_certificate_says_so(tmp_path,
+                                                                                         caplog):
+    config = with_yaw(yaw_step_config(CONFIGS / "ni-f450-ardupilot.toml", allow_uncertified=True),
+                      *CYCLING_YAW)
     flight, swing = fly_yaw_step(tmp_path, config, "ardupilot", caplog)
-    print(f"measured: ArduCopter SITL, yaw kp 1.2 (ni-f450-rates.toml): yaw swings {swing:.1f} deg "
+    print(f"measured: ArduCopter SITL, yaw kp 1.2: yaw swings {swing:.1f} deg "
           f"peak to peak {SETTLED_AFTER:g} s after a 20 deg step")
     assert "26 of 26 read" in caplog.text                      # the whole loop from the vehicle
     assert "!!! rates mode: the gains are NOT certified through the vehicle's rate loop (yaw:" \

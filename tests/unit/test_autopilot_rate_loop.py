@@ -9,6 +9,7 @@ none with the ArduPilot config's gains.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ def test_the_loop_runs_at_a_whole_number_of_physics_steps():
     assert harness_rate_hz(400.0, 1000.0) == 500.0         # as the linear model rounds it
 
 
-@pytest.mark.parametrize("flavour, tolerance", [("px4", 0.005), ("ardupilot", 0.06)])
+@pytest.mark.parametrize("flavour, tolerance", [("px4", 0.01), ("ardupilot", 0.06)])
 def test_a_small_step_follows_the_certified_linear_model(flavour, tolerance):
     config = load_config(rates_config_path(flavour), certify=False)
     loop = default_rate_loop(flavour)
@@ -55,7 +56,7 @@ def test_a_small_step_follows_the_certified_linear_model(flavour, tolerance):
     t, theta, _ = simulate_step(model, 0, amplitude, duration)
     flown = np.interp(t, trace.t, trace.attitude_true[:, axis])
     # The harness is nonlinear (rigid body, mixer); at 2 deg PX4's loop is the linear model to
-    # 0.1 % of the step. ArduPilot's input shaping limits the target's acceleration
+    # 0.5 % of the step with the shipped gains. ArduPilot's input shaping limits the target's acceleration
     # (ATC_ACCEL_*_MAX), which the linear model leaves out: 4 % at 0.1 s, gone by 0.5 s.
     assert np.max(np.abs(flown - theta)) < tolerance * amplitude
 
@@ -71,8 +72,12 @@ def _yaw_swing_deg(config) -> float:
 
 
 def test_arducopters_yaw_loop_limit_cycles_with_uncertified_gains_as_in_the_sitl():
-    uncertified = load_config(rates_config_path("px4"), certify=False)       # yaw kp 1.2
     certified = load_config(rates_config_path("ardupilot"), certify=False)
+    c = certified.controller                     # yaw kp 1.2, Gamma 10, phi 5: 1.008 there
+    uncertified = certified.with_overrides(controller=replace(
+        c, kp=(*c.kp[:2], 1.2), phi=(*c.phi[:2], 5.0),
+        gamma=tuple(tuple((10.0 if i == 2 else c.gamma_matrix[i, i]) if i == j else 0.0
+                          for j in range(3)) for i in range(3))))
     # Peak to peak over the last 1.5 s of 6 s, the slow approach's trend removed.
     assert _yaw_swing_deg(uncertified) > 20.0        # the SITL: 44 deg peak to peak
     assert _yaw_swing_deg(certified) < 1.0           # the SITL: 0.14-0.23 deg

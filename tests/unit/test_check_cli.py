@@ -75,8 +75,8 @@ def test_the_shipped_rates_configs_are_certified_on_their_autopilots_rate_loop()
 
 
 def test_the_px4_rates_gains_are_refused_on_ardupilots_rate_loop():
-    """ArduCopter's lightly damped default yaw loop: kp 1.2 limit-cycles there (measured in the
-    SITL by tests/integration/test_rates_certificate.py)."""
+    """Tuned through PX4's rate loop, they are unstable through ArduCopter's (its lightly damped
+    yaw loop limit-cycles even with a yaw kp of 1.2: tests/integration/test_rates_certificate.py)."""
     result = check(str(default_config_path().parent / "ni-f450-rates.toml"), "--autopilot", "ardupilot")
     assert result.returncode == 1
     assert ("FAIL yaw: the sampled closed loop (250 Hz, 1 sample delay, motor lag 0.03 s, through "

@@ -18,6 +18,8 @@ from ni_mav.config import load_config, rates_config_path
 from sitl.config import default_sitl_config_path
 
 SITL = str(default_sitl_config_path())
+#: A yaw law certified on PX4's default rate loop that limit-cycles on ArduCopter's (1.008).
+CYCLING_YAW = AxisDesign.from_gains(1.2, 10.0, 5.0)
 
 
 def _designs(flavour: str) -> list[AxisDesign]:
@@ -37,7 +39,7 @@ def test_a_rate_loop_needs_rates_mode():
 def test_the_rates_plant_models_the_autopilots_loop_and_refuses_what_the_certificate_refuses():
     config, _, plant = tuner.problem_plant(_problem("ardupilot"))
     assert plant.rate_loop.flavour == "ardupilot"
-    yaw_px4 = _designs("px4")[2]                 # certified on PX4, 1.008 on ArduCopter's loop
+    yaw_px4 = CYCLING_YAW                        # certified on PX4, 1.008 on ArduCopter's loop
     violations = tuner.constraint_violations(yaw_px4, 2, _problem("ardupilot"), plant)
     assert any("max |z| = 1.008" in v and "not certified" in v for v in violations), violations
     assert tuner.constraint_violations(_designs("ardupilot")[2], 2,
@@ -51,7 +53,7 @@ def test_the_saturation_check_turns_down_a_yaw_that_limit_cycles_and_keeps_the_n
     config, _, plant = tuner.problem_plant(problem)
     base = _designs("ardupilot")
     objective = tuner._HarnessObjective(problem, plant, group, None, base, 10, lambda runs: None)
-    cycling, calm = _designs("px4")[2], base[2]
+    cycling, calm = CYCLING_YAW, base[2]
     objective.remember(cycling, 0.5, None)       # the cheaper one limit-cycles on ArduCopter
     objective.remember(calm, 3.0, None)
     refused = objective.accept()
