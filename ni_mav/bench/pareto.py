@@ -122,12 +122,12 @@ def _flown(design, group: tuner.AxisGroup, problem, base) -> dict:
         cost = tuner.step_cost("settling", metrics.settling_time, metrics.overshoot or 0.0,
                                metrics.steady_state_error or 0.0, math.radians(tuner.STEP_DEG),
                                0.0, metrics.diverged)
-        nominal = nominal or metrics
+        nominal = nominal or (metrics, cost)
         if cost > worst:
             worst, worst_edge = cost, variant
-    return {"harness_settling": nominal.settling_time, "harness_overshoot": nominal.overshoot,
-            "harness_diverged": nominal.diverged, "harness_worst": worst,
-            "harness_worst_edge": describe_edge(worst_edge)}
+    return {"harness_settling": nominal[0].settling_time, "harness_overshoot": nominal[0].overshoot,
+            "harness_diverged": nominal[0].diverged, "harness_nominal": nominal[1],
+            "harness_worst": worst, "harness_worst_edge": describe_edge(worst_edge)}
 
 
 def describe_edge(variant: dict) -> str:
@@ -142,7 +142,8 @@ def describe_edge(variant: dict) -> str:
 
 
 def plot_front(result: dict, path, title: str) -> None:
-    """Nominal against worst cost: every flown front point and the config's own gains (PNG)."""
+    """Nominal against worst cost, log scale: the linear front, its points flown on the harness
+    and the config's own gains (PNG; a divergence costs 100)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,17 +152,19 @@ def plot_front(result: dict, path, title: str) -> None:
     rows = result["front"]
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     ax.plot([r["linear_nominal"] for r in rows], [r["linear_worst"] for r in rows], "o-",
-            color="0.6", label="front, linear loop")
+            color="0.6", label="front, sampled linear loop")
     flown = [r for r in rows if "harness_worst" in r]
-    ax.plot([r["linear_nominal"] for r in flown], [min(r["harness_worst"], 6.0) for r in flown],
-            "s", color="tab:blue", label="flown on the harness (worst edge)")
+    ax.plot([r["harness_nominal"] for r in flown], [r["harness_worst"] for r in flown], "s",
+            color="tab:blue", label="the same gains flown on the harness")
     start = result["start"]
-    ax.plot([start["linear_nominal"]], [min(start["harness_worst"], 6.0)], "*", ms=12,
-            color="tab:red", label="config's gains (harness)")
-    ax.set_xlabel("nominal cost [s] (2 % settling + overshoot price)")
-    ax.set_ylabel("worst cost over the box's edges [s] (capped at 6)")
+    ax.plot([start["harness_nominal"]], [start["harness_worst"]], "*", ms=12, color="tab:red",
+            label="the config's gains, flown")
+    ax.set_yscale("log")
+    ax.axhline(tuner.DIVERGED_COST, color="tab:red", lw=0.8, ls=":")
+    ax.set_xlabel("nominal cost [s] (2 % settling + 20 s per unit of overshoot over 5 %)")
+    ax.set_ylabel("worst cost over the box's edges [s] (100: diverged)")
     ax.set_title(title, fontsize=9)
-    ax.grid(True, alpha=0.3)
+    ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path)

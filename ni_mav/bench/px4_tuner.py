@@ -10,7 +10,11 @@ scale. The cascade is :class:`ni_mav.control.px4_cascade.Px4Cascade` (PX4 v1.13-
 
 How: Nelder-Mead on the offline harness from PX4's defaults, within the budget, with the NI
 tuner's objective and plants (:func:`ni_mav.bench.tuner.flown_cost`); there is no linear model of
-the cascade to search first. Each candidate first flies a level hold with the SITL config's
+the cascade to search first. The cost of a roll+pitch candidate is the mean of its roll and its
+pitch steps: the cascade reads the gyro, whose noise differs per axis (the default SITL config's
+0.14 rad/s on roll against 0.07 on pitch), and on roll alone that noise decides the 2 % settling
+(PX4's defaults settle the roll step in 2.02 s with it, 0.55 s without), so a search on roll
+alone would trade pitch away for nothing. Each candidate first flies a level hold with the SITL config's
 attitude and gyro noise: above the torque-noise budget it is priced out without its steps. The
 cheapest candidate that passes the NI tuner's saturation check (no limit cycle after a 60 deg
 step) is kept; PX4's defaults compete too.
@@ -145,19 +149,21 @@ def tune_group(problem: tuner.TuneProblem, group: tuner.AxisGroup, budget: int,
                noise: np.ndarray, base: Px4Gains = Px4Gains()) -> tuple[Px4Gains, dict]:
     """Nelder-Mead on the harness from PX4's defaults; the best gains acceptable under the
     ``noise`` budget (per axis, N m RMS) and a record."""
-    axis, seen, runs = group.axes[0], [], [0]
+    axes, seen, runs = list(group.axes), [], [0]
+    per_candidate = 1 + len(axes) * len(tuner._variants(problem.objective))
 
     def cost(x) -> float:
-        if runs[0] + 1 + len(tuner._variants(problem.objective)) > budget:
+        if runs[0] + per_candidate > budget:
             raise tuner._BudgetSpent
         gains = gains_at(x, group, base)
         runs[0] += 1
-        excess = hold_noise(gains, problem)[axis] / noise[axis] - 1.0
+        excess = float(np.max(hold_noise(gains, problem)[axes] / noise[axes])) - 1.0
         if excess > 0:
             return 2 * tuner.DIVERGED_COST + excess
-        value, metrics = tuner.flown_cost(_maker(gains), axis, problem, 0.0)   # it has an I term
-        runs[0] += len(tuner._variants(problem.objective))
-        seen.append((value, gains, metrics))
+        flown = [tuner.flown_cost(_maker(gains), axis, problem, 0.0) for axis in axes]  # it has I
+        runs[0] += per_candidate - 1
+        value = float(np.mean([c for c, _ in flown]))
+        seen.append((value, gains, flown[0][1]))
         return value
 
     start = np.full(len(searched(group)), 0.5)
@@ -173,7 +179,7 @@ def tune_group(problem: tuner.TuneProblem, group: tuner.AxisGroup, budget: int,
         reason = limit_cycle(gains, group, problem)
         if reason is None:
             return gains, {"group": group.name, "start_cost": seen[0][0], "best_cost": value,
-                           "noise_budget": float(noise[axis]),
+                           "noise_budget": [float(noise[a]) for a in axes],
                            "start_metrics": seen[0][2], "best_metrics": metrics,
                            "harness_runs": runs[0],
                            "refused": refused}

@@ -54,4 +54,4 @@ def test_peer_tuning_writes_gains_no_worse_than_px4s_defaults(tmp_path):
     assert px4_tuner.read_params(out).params() == pytest.approx(data["tuned"])
     for group in data["groups"]:
         assert group["best_cost"] <= group["start_cost"]
-        assert group["harness_runs"] <= 3
+        assert group["harness_runs"] <= 3           # budget 6 over two groups

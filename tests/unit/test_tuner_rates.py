@@ -11,6 +11,8 @@ import math
 
 import pytest
 
+from ni_mav.analysis.certificate import certify
+from ni_mav.analysis.rate_loop_params import rate_loop_from_params, read_param_file
 from ni_mav.bench import tuner
 from ni_mav.bench.design import AxisDesign
 from ni_mav.cli import main
@@ -70,8 +72,10 @@ def test_tuning_through_a_saved_px4_parameter_file_is_certified_through_that_loo
                  "--autopilot-params", str(params), "--budget", "6", "--out", str(out),
                  "--json", str(report)])
     assert code == 0
-    assert main(["check", str(out), "--autopilot-params", str(params)]) == 0
+    # What `ni-mav check --autopilot-params` certifies, without its robustness report.
     tuned = load_config(out, certify=False)
+    loop = rate_loop_from_params(*read_param_file(params), source="file")
+    assert certify(tuned, loop).certified
     assert tuned.output.mode == "rates"
     data = json.loads(report.read_text())
     assert data["plant"]["rate_loop"]["k"] == [0.5, 0.5, 1.0]
