@@ -20,8 +20,7 @@ Constraints, by construction or checked:
   stiffness     kp - 1/phi >= --min-stiffness [N m/rad] (steady error = torque / stiffness)
   torque noise  RMS torque from the attitude noise <= --noise-budget x the axis' torque limit
   damping       linear phase margin (motor lag, latency, compute delay) >= --min-phase-margin
-
-  certificate   the sampled loop's max |z| < 0.999 (what `ni-mav check` and the service refuse)
+  certified     the sampled loop's max |z| < 0.99999 (`ni-mav check` and the service refuse >= 1)
   saturation    a 60 deg step must not limit-cycle: 6 s after it, the error (trend removed) swings
                 less than 1 deg peak to peak over the last 1.5 s, or has shrunk below 0.7 of
                 the 1.5 s before; the cheapest candidate that passes wins
@@ -32,7 +31,7 @@ the integrator in the sampled loop) and adds to the cost 1 s per degree of error
 harness (one more run per candidate). Without it ki keeps the config's value.
 
 Objectives: settling (fastest 2% settling with overshoot <= 5%), balanced (settling + overshoot
-+ the steady error under 0.2 N m), robust (settling, worst case over the nominal plant and the
++ the error left 2 s after a 0.2 N m torque step), robust (settling, worst case over the nominal plant and the
 edges of the certificate's box: inertia x0.5 and x2, motor lag x2, +40 ms latency, torque x0.7
 and x1.4; 7 harness runs per candidate, so give it a larger --budget).
 
@@ -48,9 +47,13 @@ PX4's defaults) for the same airframe, by the same objective, plants, saturation
 budget, on the harness alone (Nelder-Mead from PX4's defaults), and writes a QGroundControl
 .params file: the fair peer `ni-mav bench control --controllers px4-tuned` flies.
 
-Writes a copy of CONFIG with the [controller] kp, gamma, phi replaced (--out; in rates mode also
-[output] mode = "rates"), checks that it loads and is certified through the same loop (the check
-of `ni-mav check`), and prints the before/after metrics.
+Writes a copy of CONFIG with the [controller] kp, gamma, phi (and ki) replaced (--out; in rates
+mode also [output] mode = "rates"), checks that it loads and is certified through the same loop
+(the check of `ni-mav check`), and prints the before/after metrics. Every candidate flies the law
+as the service does, its reference through the config's prefilter.
+--pareto instead prints the front of nominal settling against the worst edge of that box (roll;
+weighted searches on the linear loop, each result flown on the harness at every edge), with
+--plot a PNG: when no gains meet a speed target and every edge at once, what each costs.
 --tradeoff instead prints, per disturbance stiffness, the best step the law can reach and its
 phase margin: why stiffness and speed cannot both be had with the configured delays.
 
@@ -58,6 +61,8 @@ examples:
   ni-mav tune configs/ni-f450.toml --out tuned.toml
   ni-mav tune configs/ni-f450.toml --objective robust --budget 160 --out robust.toml
   ni-mav tune configs/ni-f450.toml --tradeoff
+  ni-mav tune configs/ni-f450.toml --pareto --plot pareto.png
+  ni-mav tune configs/ni-f450.toml --integral --budget 280 --out integral.toml
   ni-mav tune configs/ni-f450-rates.toml --output-mode rates --autopilot-params vehicle.params
   ni-mav tune configs/ni-f450-ardupilot.toml --output-mode rates --autopilot ardupilot
   ni-mav tune configs/ni-f450.toml --peer px4 --out px4-tuned.params
