@@ -27,7 +27,7 @@ def test_bench_control_quick_writes_table_json_and_plots(tmp_path):
                  "roll-step,yaw-wrap", "--json", str(out), "--plots", str(plots))
     assert run.returncode == 0, run.stderr
     assert "| case " in run.stdout and "| roll-step " in run.stdout and "| yaw-wrap " in run.stdout
-    assert "## NI targets" in run.stdout
+    assert "## Targets" in run.stdout
     assert "bench control [" in run.stderr                      # the progress bar
     data = json.loads(out.read_text())
     assert data["controllers"] == ["ni", "px4"]
