@@ -52,6 +52,8 @@ examples:
   ni-mav-sitl --pty --start ground              serial link on a pty, vehicle landed, disarmed
   ni-mav-sitl --fault reboot@5 --fault attitude_stall@10+0.5 --truth-log run.npz
   ni-mav-sitl --fault packet_loss@0+60=0.2:link0 --fault latency@0=0.05:link0
+  ni-mav-sitl --fault latency@5+10=0.04:*/up --fault jitter@5+10=0.01/down
+                                                40 ms on every link's uplink, 10 ms jitter down
   ni-mav-sitl --rig gimbal --plant jsbsim --signing-key key.bin --speed-report
   ni-mav-sitl --autopilot ardupilot             ArduCopter on the wire (docs/sitl.md)
   ni-mav-sitl --param COM_RCL_EXCEPT=4          PX4 without RC, ready for a companion
@@ -102,8 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="hover: armed in HOLD at the start altitude (default); "
                         "ground: landed and disarmed")
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                        help="add a scheduled fault KIND@AT[+DURATION][=VALUE][:LINK], e.g. "
-                        "reboot@5, attitude_stall@10+0.5, packet_loss@2+3=0.3:link0, "
+                        help="add a scheduled fault KIND@AT[+DURATION][=VALUE][:LINK][/DIRECTION], "
+                        "e.g. reboot@5, attitude_stall@10+0.5, packet_loss@2+3=0.3:link0, "
+                        "packet_loss@4+0.2=1/down (a 200 ms burst), duplicate@0=0.2/up, "
                         "gyro_dead@4, torque_step@2=0,0.2,0 (see docs/sitl.md); repeatable")
     parser.add_argument("--signing-key", type=Path, metavar="FILE",
                         help="32-byte MAVLink 2 signing key (raw or 64 hex digits): sign all "

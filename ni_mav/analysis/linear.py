@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.signal import cont2discrete
 
+from ni_mav.control.discretise import zoh
 from ni_mav.control.ni import DiscreteFilter, discretise_filter
 
 #: Below this fraction of a sample a latency is treated as a whole number of samples.
@@ -103,10 +103,7 @@ def plant_matrices(inertia, motor_time_constant: float) -> tuple[np.ndarray, np.
 
 def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH discretisation over ``dt`` (``dt = 0`` gives ``(I, 0)``)."""
-    if dt <= 0.0:
-        return np.eye(a.shape[0]), np.zeros_like(b)
-    a_d, b_d, _, _, _ = cont2discrete((a, b, np.eye(a.shape[0]), np.zeros_like(b)), dt, method="zoh")
-    return a_d, b_d
+    return zoh(a, b, dt)
 
 
 def split_delay(delay_s: float, period: float) -> tuple[int, float]:

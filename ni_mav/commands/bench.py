@@ -1,4 +1,5 @@
-"""``ni-mav bench control|timing|sim``: control quality, real-time behaviour, simulator speed."""
+"""``ni-mav bench control|timing|sim|fuzz|soak|link``: control quality, real-time behaviour,
+simulator speed, hostile traffic, endurance, link faults."""
 
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ writes every number as JSON.
            service counted, crashes, bad commands on the wire, tracking during the attack.
   soak     the service flying a repeating script for minutes: memory, descriptors, tasks, period
            and latency per window, records rotation; fails on a leak or a drift.
+  link     link faults in flight (loss, 200 ms bursts, latency, jitter, duplication, reordering,
+           on each direction and both): kept flying or failed safe, re-engaged, tracking, records.
 """
 
 CONTROL_HELP = """\
@@ -108,6 +111,32 @@ examples:
   ni-mav bench soak --minutes 2 --window 15
 """
 
+LINK_HELP = """\
+Start ni-mav-sitl and `ni-mav run` (separate processes, loopback UDP), fly the soak's step script
+(roll and pitch +-10 deg every 2 s), and impair the companion link in the SITL, one fault at a
+time: 4 s of the fault, then 4 s clean; the first window is a clean baseline. Faults:
+
+  loss-20%       20 % of the messages lost at random
+  burst-200ms    everything lost for 200 ms, once a second
+  latency-40ms   40 ms added to every message
+  jitter-10ms    0..10 ms added at random, order kept
+  duplicate-20%  20 % of the messages delivered twice
+  reorder-20%    20 % held back 10 ms, overtaken by the next
+
+each on the "down" direction (the autopilot's telemetry, ATTITUDE included), "up" (the service's
+set-points and commands) and both. Per window: kept flying, or failed safe (after how long, why),
+re-engaged (how soon after the fault ended), the roll/pitch error while ACTIVE. Then whether the
+records hold everything the service received and sent (.tlog packets against its link counters,
+CSV rows against its loop ticks).
+
+exit status: 0 when the service flew to the end, came back after every fault and its records are
+complete; 1 otherwise.
+
+examples:
+  ni-mav bench link --json link.json
+  ni-mav bench link --faults loss-20%,burst-200ms --directions both
+"""
+
 SIM_HELP = """\
 Steps per second and real-time factor of each plant at the same 1 kHz physics step (hover
 command held), and of the closed loop (the NI law + the built-in plant through the harness).
@@ -123,12 +152,13 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks: control quality, timing, sim speed",
                                    description=HELP,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz,soak}")
+    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz,soak,link}")
     _add_control(kinds)
     _add_timing(kinds)
     _add_sim(kinds)
     _add_fuzz(kinds)
     _add_soak(kinds)
+    _add_link(kinds)
     parser.set_defaults(handler=run, parser=parser)
 
 
@@ -401,6 +431,37 @@ def _run_soak(args) -> int:
         return 2
     config_path, _ = _default_paths(args.config, None)
     return soak.main(config_path, args.minutes, args.window, args.json, args.max_file_mb)
+
+
+# --------------------------------------------------------------------------------------- link
+def _add_link(kinds) -> None:
+    from ni_mav.bench.linkfaults import DIRECTIONS, FAULTS
+
+    p = kinds.add_parser("link", help="link faults in flight: failsafe, re-engagement, records",
+                         description=LINK_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--faults", type=_csv, default=list(FAULTS), metavar="LIST",
+                   help="comma-separated faults (default: all: " + ",".join(FAULTS) + ")")
+    p.add_argument("--directions", type=_csv, default=list(DIRECTIONS), metavar="LIST",
+                   help="comma-separated directions (default: " + ",".join(DIRECTIONS) + ")")
+    p.add_argument("--seed", type=int, default=0, help="seed of the faults' draws (default 0)")
+    p.add_argument("--config", metavar="FILE", help="service config (default: installed)")
+    p.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    p.set_defaults(bench_handler=_run_link)
+
+
+def _run_link(args) -> int:
+    from ni_mav.bench import linkfaults
+
+    unknown = [f for f in args.faults if f not in linkfaults.FAULTS]
+    unknown += [d for d in args.directions if d not in linkfaults.DIRECTIONS]
+    if unknown or not args.faults or not args.directions:
+        print(f"ni-mav bench link: unknown {', '.join(unknown) or 'empty list'}; faults are "
+              f"{', '.join(linkfaults.FAULTS)}, directions {', '.join(linkfaults.DIRECTIONS)}",
+              file=sys.stderr)
+        return 2
+    config_path, _ = _default_paths(args.config, None)
+    return linkfaults.main(config_path, args.faults, args.directions, args.seed, args.json)
 
 
 # ---------------------------------------------------------------------------------------- sim

@@ -24,6 +24,7 @@ import numpy as np
 
 from ni_mav.control.angles import (PITCH_SINGULARITY_GUARD, attitude_error, euler_torque_to_body,
                                    wrap_pi_scalar)
+from ni_mav.control.discretise import tustin, zoh
 from ni_mav.control.integral import AttitudeIntegral
 
 DISCRETISATIONS = ("zoh", "tustin")
@@ -92,17 +93,15 @@ def discretise_filter(gamma, phi, period: float, method: str = "zoh") -> Discret
     -------
     DiscreteFilter
     """
-    from scipy.signal import cont2discrete  # deferred: scipy.signal costs ~1.4 s to import
-
     if method not in DISCRETISATIONS:
         raise ValueError(f"discretisation must be one of {DISCRETISATIONS}, got {method!r}")
     gamma_m = as_gamma_matrix(gamma)
     phi_v = as_phi_vector(phi)
     a_c = -gamma_m @ np.diag(phi_v)
-    scipy_method = "zoh" if method == "zoh" else "bilinear"
-    a, b, c, d, _ = cont2discrete((a_c, gamma_m, np.eye(3), np.zeros((3, 3))), period,
-                                  method=scipy_method)
-    return DiscreteFilter(a=a, b=b, c=c, d=d)
+    if method == "zoh":
+        a, b = zoh(a_c, gamma_m, period)
+        return DiscreteFilter(a=a, b=b, c=np.eye(3), d=np.zeros((3, 3)))
+    return DiscreteFilter(*tustin(a_c, gamma_m, np.eye(3), np.zeros((3, 3)), period))
 
 
 class NIAttitudeController:

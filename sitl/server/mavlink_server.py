@@ -13,10 +13,10 @@ only decides when the steps run. If the process falls behind by more than :data:
 skipped time is reported (``late_s`` in the report).
 
 Per link (:class:`Channel`): pymavlink's MAVLink 2 codec (``ni_mav.link.codec.MavCodec``: framing,
-CRC, signing), the link's own stream intervals, counters, and the packet-loss fault
-``FaultState.loss_probability(link name)`` applied to both directions, and the link latency fault
-``FaultState.latency_for(link name)`` delaying what is sent on it. Incoming messages are handled
-as they arrive (:mod:`sitl.server.commands`); replies go back on the link they came on; STATUSTEXT
+CRC, signing), the link's own stream intervals, counters, and the link faults (loss, latency,
+jitter, duplication, reordering; :mod:`sitl.server.impairment`) on what it sends (``down``) and
+on what it receives (``up``). Incoming messages are handled as they arrive, or when an ``up``
+fault delivers them (:mod:`sitl.server.commands`); replies go back on the link they came on; STATUSTEXT
 events from the autopilot go to every link (PX4 v1.15: only to links on which a ground station's
 HEARTBEAT was heard), and the ArduCopter flavour's HEARTBEAT on a mode change too.
 
@@ -41,6 +41,7 @@ from ni_mav.link.codec import MavCodec
 from ni_mav.link.counters import LinkCounters
 from ni_mav.link.signing import enable_signing
 from sitl.server.commands import MessageHandler
+from sitl.server.impairment import DOWN, UP, LinkImpairment
 from sitl.server.precise_wait import wait_until
 from sitl.px4.link_node_status import PERIOD_S as LINK_STATUS_PERIOD_S
 from sitl.px4.link_node_status import link_node_status_frame
@@ -91,7 +92,7 @@ class MavlinkServer:
     truth_log : sitl.harness.truth_log.TruthLog, optional
         Recorded after every physics step.
     seed : int, optional
-        Seed of the packet-loss draws.
+        Seed of the link faults' draws.
     report : callable, optional
         ``report(line)`` for console lines (link addresses, "ready", speed reports).
     speed_report : float, optional
@@ -114,7 +115,7 @@ class MavlinkServer:
         self.truth_log = truth_log
         self.report = report
         self.speed_report = float(speed_report)
-        self.rng = np.random.default_rng(seed)
+        self.impairment = LinkImpairment(np.random.default_rng(seed))
         autopilot_config = simulation.config.autopilot
         self.system_id = int(autopilot_config.system_id)
         self.component_id = int(autopilot_config.component_id)
@@ -243,14 +244,12 @@ class MavlinkServer:
             return
         self._next_link_status = self.sim.time + LINK_STATUS_PERIOD_S
         for channel in self.channels:
-            if self._lost(channel):
-                continue
             mav = channel.codec.mav
             frame = link_node_status_frame(mav.seq, self.system_id, self.component_id,
                                            int(self.sim.time * 1000.0), channel.counters.sent,
                                            channel.counters.received, channel.counters.bad_crc)
             mav.seq = (mav.seq + 1) % 256
-            self._write(channel, frame)
+            self._deliver(channel, frame)
 
     def _forward(self, source: Channel, message) -> None:
         """Route another node's HEARTBEAT to the other links, as PX4's forwarding instances
@@ -258,8 +257,8 @@ class MavlinkServer:
         do with broadcast messages: a ground station's HEARTBEAT reaches the companion."""
         data = bytes(message.get_msgbuf())
         for channel in self.channels:
-            if channel is not source and not self._lost(channel):
-                self._write(channel, data)
+            if channel is not source:
+                self._deliver(channel, data)
 
     def _send_events(self) -> None:
         """STATUSTEXT of the autopilot's events, and ArduCopter's HEARTBEAT on a mode change."""
@@ -291,25 +290,26 @@ class MavlinkServer:
                 self._send(channel, current)
 
     def _send(self, channel: Channel, message) -> None:
-        if self._lost(channel):
+        self._deliver(channel, channel.codec.encode(message))
+
+    def _deliver(self, channel: Channel, data: bytes) -> None:
+        """Write one encoded message, or lose, delay or duplicate it as the ``down`` faults say
+        (the sequence number was spent: the receiver sees the gap, as on a lossy radio)."""
+        delays = self.impairment.deliveries(self.sim.fault, channel.name, DOWN, time.monotonic())
+        if not delays:
             channel.counters.dropped += 1
             return
-        data = channel.codec.encode(message)
-        latency = self.sim.fault.latency_for(channel.name)
-        if latency > 0.0:
-            asyncio.get_running_loop().call_later(latency, self._write, channel, data)
-        else:
-            self._write(channel, data)
+        for delay in delays:
+            if delay > 0.0:
+                asyncio.get_running_loop().call_later(delay, self._write, channel, data)
+            else:
+                self._write(channel, data)
 
     def _write(self, channel: Channel, data: bytes) -> None:
         if channel.link.send(data):
             channel.counters.sent += 1
         else:
             channel.counters.send_failed += 1
-
-    def _lost(self, channel: Channel) -> bool:
-        probability = self.sim.fault.loss_probability(channel.name)
-        return probability > 0.0 and self.rng.random() < probability
 
     def _current_counters(self) -> ServerCounters:
         c = self.counters
@@ -329,30 +329,46 @@ class MavlinkServer:
         if messages:
             link.accept_sender()
         for message in messages:
-            if self._lost(channel):
+            delays = self.impairment.deliveries(self.sim.fault, channel.name, UP, time.monotonic())
+            if not delays:
                 channel.counters.dropped += 1
-                continue
-            if message.get_type() == "HEARTBEAT" and message.type == mavlink.MAV_TYPE_GCS:
-                channel.gcs_heard = True
-            if message.get_type() == "HEARTBEAT":
-                self._forward(channel, message)
-            try:
-                replies = self.handler.handle(message, channel.streams)
-            except Exception:  # a bad message must never stop the vehicle
-                log.exception("handling %s failed", message.get_type())
-                channel.counters.dropped += 1
-                continue
-            if replies is None:
-                channel.unhandled += 1
-                continue
-            if not replies.handled:
-                channel.counters.foreign += 1
-            for reply in replies.messages:
-                self._send(channel, reply)
-            for reply in replies.broadcast:
-                for other in self.channels:
-                    self._send(other, reply)
+            for delay in delays:
+                if delay > 0.0:
+                    asyncio.get_running_loop().call_later(delay, self._handle_late, channel, message)
+                else:
+                    self._handle(channel, message)
         self._send_events()
+
+    def _handle_late(self, channel: Channel, message) -> None:
+        """A message an ``up`` link fault delayed, arriving now."""
+        if self.sim.offline:
+            channel.counters.dropped += 1
+            return
+        self._handle(channel, message)
+        self._send_events()
+
+    def _handle(self, channel: Channel, message) -> None:
+        """Act on one received message and answer it."""
+        if message.get_type() == "HEARTBEAT" and message.type == mavlink.MAV_TYPE_GCS:
+            channel.gcs_heard = True
+        if message.get_type() == "HEARTBEAT":
+            self._forward(channel, message)
+        try:
+            replies = self.handler.handle(message, channel.streams)
+        except Exception:  # a bad message must never stop the vehicle
+            log.exception("handling %s failed", message.get_type())
+            channel.counters.dropped += 1
+            return
+        if replies is None:
+            channel.unhandled += 1
+            return
+        if not replies.handled:
+            channel.counters.foreign += 1
+        for reply in replies.messages:
+            self._send(channel, reply)
+        for reply in replies.broadcast:
+            for other in self.channels:
+                self._send(other, reply)
 
     def _reboot(self) -> None:
         self.sim.reboot()

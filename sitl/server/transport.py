@@ -11,7 +11,7 @@ A link moves bytes only; the MAVLink codec, streams and faults live in :mod:`sit
   companion opens as its serial port, at any baud rate.
 
 Each link has a name (``link0``, ``link1``... in command-line order, or ``NAME=URL``) used by the
-per-link faults (``FaultState.packet_loss[name]``).
+per-link faults (:mod:`sitl.vehicle.faults`, :mod:`sitl.server.impairment`).
 """
 
 from __future__ import annotations

@@ -2,9 +2,16 @@
 
 Kinds (``value`` units in brackets; ``duration = 0`` means "from ``at`` on, for ever" unless noted)
 --------------------------------------------------------------------------------------------------
-``packet_loss``     probability 0..1 that a message is dropped, on ``link`` (or every link).
+``packet_loss``     probability 0..1 that a message is dropped, on ``link`` (or every link). A
+                    burst is ``value = 1`` for the burst's ``duration``.
 ``latency``         extra delay [s]: without ``link``, of the attitude estimate (a slow estimator);
-                    with ``link``, of the messages sent on that link.
+                    with ``link``, of the messages on that link (``"*"``: every link).
+``jitter``          a further delay drawn uniformly in ``[0, value]`` [s] per message on ``link``
+                    (or every link), order kept: a message never overtakes the one before it, as
+                    on a serial radio or a queueing router.
+``duplicate``       probability 0..1 that a message on ``link`` (or every link) arrives twice.
+``reorder``         probability 0..1 that a message on ``link`` (or every link) is held back by
+                    :data:`REORDER_HOLD_S`, so that the messages after it overtake it.
 ``attitude_stall``  no ``ATTITUDE`` messages for ``duration`` (> 0) seconds.
 ``reboot``          one-shot autopilot reboot at ``at`` (``duration`` > 0: the down time, else the
                     autopilot's default); delivered once by :meth:`FaultSchedule.pop_oneshots`.
@@ -14,11 +21,15 @@ Kinds (``value`` units in brackets; ``duration = 0`` means "from ``at`` on, for 
 ``mass_scale``, ``inertia_scale``, ``motor_lag_scale``
                     model mismatch: the plant's factor [-] from ``at`` on (at 0: from the start).
 
-Overlapping events combine: loss probabilities as independent drops (``1 - prod(1 - p)``),
-latencies and torques add, scale factors multiply, and a dead gyro wins over a stuck one.
+The link kinds take a ``direction``: ``"down"`` (what the autopilot sends: telemetry, replies),
+``"up"`` (what it receives: the companion's set-points and commands) or ``"both"`` (default).
 
-Compact strings (``ni-mav-sitl --fault``): ``KIND@AT[+DURATION][=VALUE][:LINK]``, e.g.
-``reboot@5``, ``attitude_stall@3+0.5``, ``torque_step@2=0,0.2,0``, ``packet_loss@1+2=0.3:gcs``.
+Overlapping events combine: probabilities as independent draws (``1 - prod(1 - p)``),
+latencies, jitters and torques add, scale factors multiply, and a dead gyro wins over a stuck one.
+
+Compact strings (``ni-mav-sitl --fault``): ``KIND@AT[+DURATION][=VALUE][:LINK][/DIRECTION]``, e.g.
+``reboot@5``, ``attitude_stall@3+0.5``, ``torque_step@2=0,0.2,0``, ``packet_loss@1+2=0.3:gcs``,
+``latency@0=0.04:companion/up``, ``packet_loss@4+0.2=1/down`` (a 200 ms burst on every link).
 """
 
 from __future__ import annotations
@@ -31,13 +42,18 @@ import numpy as np
 
 from ni_mav.errors import ConfigError
 
-KINDS = ("packet_loss", "latency", "attitude_stall", "reboot", "gyro_stuck", "gyro_dead",
-         "torque_step", "torque_impulse", "mass_scale", "inertia_scale", "motor_lag_scale")
+KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder", "attitude_stall", "reboot",
+         "gyro_stuck", "gyro_dead", "torque_step", "torque_impulse", "mass_scale", "inertia_scale", "motor_lag_scale")
 ONESHOT_KINDS = ("reboot",)
 SCALE_KINDS = ("mass_scale", "inertia_scale", "motor_lag_scale")
 TORQUE_KINDS = ("torque_step", "torque_impulse")
-LINK_KINDS = ("packet_loss", "latency")
+LINK_KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder")
+PROBABILITY_KINDS = ("packet_loss", "duplicate", "reorder")
+DIRECTIONS = ("both", "down", "up")
 ALL_LINKS = "*"
+#: How long ``reorder`` holds a message back [s]: longer than the 4 ms between the messages of
+#: a 250 Hz stream, so that the next ones overtake it.
+REORDER_HOLD_S = 0.010
 DEFAULT_IMPULSE_DURATION = 0.01   #: s
 
 
@@ -56,7 +72,9 @@ class FaultEvent:
     value : float, tuple of float or None
         Kind-specific value (module notes).
     link : str or None
-        Link name for ``packet_loss`` / ``latency`` (``None``: every link / the estimator).
+        Link name for the link kinds (``None``: every link; for ``latency``, the estimator).
+    direction : str
+        Link kinds: ``"down"``, ``"up"`` or ``"both"`` (module notes).
     """
 
     at: float
@@ -64,6 +82,7 @@ class FaultEvent:
     duration: float = 0.0
     value: object = None
     link: str | None = None
+    direction: str = "both"
 
     def __post_init__(self) -> None:
         error = _event_problem(self)
@@ -75,6 +94,16 @@ class FaultEvent:
             object.__setattr__(self, "value", float(self.value))
         if self.kind == "torque_impulse" and self.duration == 0.0:
             object.__setattr__(self, "duration", DEFAULT_IMPULSE_DURATION)
+
+    @property
+    def on_links(self) -> bool:
+        """Whether the event acts on the links (not on the vehicle or its estimator)."""
+        return self.kind in LINK_KINDS and (self.kind != "latency" or self.link is not None)
+
+    def acts_on(self, link: str, direction: str) -> bool:
+        """Whether this link event acts on ``link`` in ``direction`` (``"down"`` / ``"up"``)."""
+        return (self.on_links and self.link in (None, ALL_LINKS, link)
+                and self.direction in ("both", direction))
 
     @property
     def end(self) -> float:
@@ -107,11 +136,15 @@ def _event_problem(event: FaultEvent) -> str | None:
     if not (_is_number(event.duration) and event.duration >= 0):
         return "a duration >= 0 s"
     if event.link is not None and event.kind not in LINK_KINDS:
-        return "no link (only packet_loss and latency take one)"
+        return "no link (only " + ", ".join(LINK_KINDS) + " take one)"
+    if event.direction not in DIRECTIONS:
+        return "a direction out of " + ", ".join(DIRECTIONS)
+    if event.direction != "both" and not event.on_links:
+        return "no direction (only link faults have one; latency needs a link, e.g. :*)"
     value, kind = event.value, event.kind
-    if kind == "packet_loss" and not (_is_number(value) and 0.0 <= value <= 1.0):
-        return "a value in [0, 1] (the drop probability)"
-    if kind == "latency" and not (_is_number(value) and value >= 0):
+    if kind in PROBABILITY_KINDS and not (_is_number(value) and 0.0 <= value <= 1.0):
+        return "a value in [0, 1] (the probability)"
+    if kind in ("latency", "jitter") and not (_is_number(value) and value >= 0):
         return "a value >= 0 (the extra delay, s)"
     if kind in SCALE_KINDS and not (_is_number(value) and value > 0):
         return "a value > 0 (the scale factor)"
@@ -130,12 +163,10 @@ class FaultState:
 
     Attributes
     ----------
-    packet_loss : dict
-        Link name (or ``"*"`` for every link) -> drop probability.
+    link_events : tuple of FaultEvent
+        The link faults in force (:meth:`loss_probability` and the others read them).
     extra_latency : float
         Extra attitude-estimate delay [s].
-    link_latency : dict
-        Link name (or ``"*"``) -> extra delay of outgoing messages [s].
     attitude_stalled : bool
         No ``ATTITUDE`` messages now.
     gyro_fault : str
@@ -146,9 +177,8 @@ class FaultState:
         Model-mismatch factors.
     """
 
-    packet_loss: dict = field(default_factory=dict)
+    link_events: tuple = ()
     extra_latency: float = 0.0
-    link_latency: dict = field(default_factory=dict)
     attitude_stalled: bool = False
     gyro_fault: str = "none"
     torque_disturbance: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -167,14 +197,31 @@ class FaultState:
 
     __hash__ = None
 
-    def loss_probability(self, link: str) -> float:
-        """Drop probability on ``link``, including faults on every link."""
-        keep = (1.0 - self.packet_loss.get(link, 0.0)) * (1.0 - self.packet_loss.get(ALL_LINKS, 0.0))
-        return 1.0 - keep
+    def _link_values(self, kind: str, link: str, direction: str) -> list[float]:
+        return [e.value for e in self.link_events if e.kind == kind and e.acts_on(link, direction)]
 
-    def latency_for(self, link: str) -> float:
-        """Extra delay [s] of messages sent on ``link``."""
-        return self.link_latency.get(link, 0.0) + self.link_latency.get(ALL_LINKS, 0.0)
+    def _probability(self, kind: str, link: str, direction: str) -> float:
+        return 1.0 - math.prod(1.0 - p for p in self._link_values(kind, link, direction))
+
+    def loss_probability(self, link: str, direction: str = "down") -> float:
+        """Drop probability on ``link`` in ``direction``, faults on every link included."""
+        return self._probability("packet_loss", link, direction)
+
+    def duplicate_probability(self, link: str, direction: str = "down") -> float:
+        """Probability that a message on ``link`` in ``direction`` arrives twice."""
+        return self._probability("duplicate", link, direction)
+
+    def reorder_probability(self, link: str, direction: str = "down") -> float:
+        """Probability that a message on ``link`` in ``direction`` is held back."""
+        return self._probability("reorder", link, direction)
+
+    def latency_for(self, link: str, direction: str = "down") -> float:
+        """Extra delay [s] of messages on ``link`` in ``direction``."""
+        return sum(self._link_values("latency", link, direction))
+
+    def jitter_for(self, link: str, direction: str = "down") -> float:
+        """Largest random extra delay [s] of messages on ``link`` in ``direction``."""
+        return sum(self._link_values("jitter", link, direction))
 
     @property
     def model_scales(self) -> dict[str, float]:
@@ -221,20 +268,13 @@ class FaultSchedule:
         active = [e for e in self._timed if e.at <= t < e.end]
         if not active:
             return FaultState()
-        keep: dict[str, float] = {}
-        link_latency: dict[str, float] = {}
         extra_latency, torque = 0.0, np.zeros(3)
         scales = {kind: 1.0 for kind in SCALE_KINDS}
         stalled, stuck, dead = False, False, False
         for event in active:
             kind = event.kind
-            if kind == "packet_loss":
-                link = event.link or ALL_LINKS
-                keep[link] = keep.get(link, 1.0) * (1.0 - event.value)
-            elif kind == "latency" and event.link is None:
+            if kind == "latency" and not event.on_links:
                 extra_latency += event.value
-            elif kind == "latency":
-                link_latency[event.link] = link_latency.get(event.link, 0.0) + event.value
             elif kind == "attitude_stall":
                 stalled = True
             elif kind in TORQUE_KINDS:
@@ -244,8 +284,8 @@ class FaultSchedule:
             stuck |= kind == "gyro_stuck"
             dead |= kind == "gyro_dead"
         gyro = "dead" if dead else ("stuck" if stuck else "none")
-        return FaultState(packet_loss={k: 1.0 - v for k, v in keep.items()}, extra_latency=extra_latency,
-                          link_latency=link_latency, attitude_stalled=stalled, gyro_fault=gyro,
+        return FaultState(link_events=tuple(e for e in active if e.on_links),
+                          extra_latency=extra_latency, attitude_stalled=stalled, gyro_fault=gyro,
                           torque_disturbance=torque, **scales)
 
     def initial_scales(self) -> dict[str, float]:
@@ -278,7 +318,8 @@ class FaultSchedule:
     def from_tables(cls, tables, source="<config>") -> "FaultSchedule":
         """From parsed ``[[faults]]`` tables.
 
-        Keys: ``at_s``, ``kind``, ``duration_s`` (default 0), ``value``, ``link`` (default "").
+        Keys: ``at_s``, ``kind``, ``duration_s`` (default 0), ``value``, ``link`` (default ""),
+        ``direction`` (default "both").
         """
         from ni_mav.tomlreader import Table
 
@@ -292,9 +333,14 @@ class FaultSchedule:
             at = table.number("at_s", low=0.0, unit="s")
             duration = table.number("duration_s", 0.0, 0.0, unit="s")
             link = table.string("link", "") or None
+            direction = table.choice("direction", DIRECTIONS, "both")
+            if direction != "both" and kind not in LINK_KINDS:
+                raise table.error("direction", direction, "no direction: only the link faults ("
+                                  + ", ".join(LINK_KINDS) + ") have one")
             table.finish()
             value = list(raw_value) if isinstance(raw_value, list) else raw_value
-            events.append(_make_event(table.source, table.key("value"), at, kind, duration, value, link))
+            events.append(_make_event(table.source, table.key("value"), at, kind, duration, value,
+                                      link, direction))
         return cls(events)
 
     @classmethod
@@ -306,19 +352,20 @@ class FaultSchedule:
 _NUMBER = r"[0-9]*\.?[0-9]+(?:[eE]-?[0-9]+)?"
 _FAULT_PATTERN = re.compile(
     rf"^(?P<kind>[a-z_]+)@(?P<at>{_NUMBER})(?:\+(?P<duration>{_NUMBER}))?"
-    r"(?:=(?P<value>[^:]+))?(?::(?P<link>[A-Za-z0-9_.-]+))?$")
+    r"(?:=(?P<value>[^:/]+))?(?::(?P<link>[A-Za-z0-9_.*-]+))?(?:/(?P<direction>[a-z]+))?$")
 
 
 def parse_fault(text: str) -> FaultEvent:
-    """Parse ``KIND@AT[+DURATION][=VALUE][:LINK]`` (``ni-mav-sitl --fault``).
+    """Parse ``KIND@AT[+DURATION][=VALUE][:LINK][/DIRECTION]`` (``ni-mav-sitl --fault``).
 
     Raises
     ------
     ConfigError
         With source ``--fault``, naming the string and what is allowed.
     """
-    allowed = ("KIND@AT[+DURATION][=VALUE][:LINK] with KIND one of " + ", ".join(KINDS)
-               + ", times in s, VALUE a number or x,y,z (e.g. torque_step@2=0,0.2,0)")
+    allowed = ("KIND@AT[+DURATION][=VALUE][:LINK][/DIRECTION] with KIND one of " + ", ".join(KINDS)
+               + ", times in s, VALUE a number or x,y,z (e.g. torque_step@2=0,0.2,0), DIRECTION "
+               + " | ".join(DIRECTIONS) + " (e.g. latency@0=0.04:*/up)")
     match = _FAULT_PATTERN.match(text.strip())
     if not match:
         raise ConfigError("--fault", "fault", text, allowed)
@@ -333,7 +380,8 @@ def parse_fault(text: str) -> FaultEvent:
         raise ConfigError("--fault", "fault", text, allowed) from None
     if match["kind"] in TORQUE_KINDS and isinstance(value, float):
         value = [value]
-    return _make_event("--fault", "fault", at, match["kind"], duration, value, match["link"], text)
+    return _make_event("--fault", "fault", at, match["kind"], duration, value, match["link"],
+                       match["direction"] or "both", text)
 
 
 # The name sitl.cli uses.
@@ -342,9 +390,11 @@ def parse_fault_spec(text: str) -> FaultEvent:
     return parse_fault(text)
 
 
-def _make_event(source, key, at, kind, duration, value, link, shown=None) -> FaultEvent:
+def _make_event(source, key, at, kind, duration, value, link, direction="both",
+                shown=None) -> FaultEvent:
     try:
-        return FaultEvent(at=at, kind=kind, duration=duration, value=value, link=link)
+        return FaultEvent(at=at, kind=kind, duration=duration, value=value, link=link,
+                          direction=direction)
     except ValueError as exc:
         problem = str(exc).split(": expected ", 1)[-1]
         raise ConfigError(source, key, shown if shown is not None else value, problem) from None

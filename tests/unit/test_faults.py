@@ -86,6 +86,12 @@ def test_oneshots_are_delivered_once_in_order():
     ("latency@0=0.02", FaultEvent(at=0.0, kind="latency", value=0.02)),
     ("motor_lag_scale@0=1.5", FaultEvent(at=0.0, kind="motor_lag_scale", value=1.5)),
     ("gyro_dead@1.5e1", FaultEvent(at=15.0, kind="gyro_dead")),
+    ("latency@5+10=0.04:*/up", FaultEvent(at=5.0, kind="latency", duration=10.0, value=0.04,
+                                          link="*", direction="up")),
+    ("packet_loss@4+0.2=1/down", FaultEvent(at=4.0, kind="packet_loss", duration=0.2, value=1.0,
+                                            direction="down")),
+    ("jitter@0=0.01:companion", FaultEvent(at=0.0, kind="jitter", value=0.01, link="companion")),
+    ("duplicate@1=0.2/up", FaultEvent(at=1.0, kind="duplicate", value=0.2, direction="up")),
 ])
 def test_compact_strings(text, expected):
     assert parse_fault(text) == expected
@@ -95,7 +101,9 @@ def test_compact_strings(text, expected):
 @pytest.mark.parametrize("text", ["reboot", "reboot@", "@5", "torque_step@2=1", "torque_step@2=1,2",
                                   "packet_loss@1=1.5", "latency@1=-1", "attitude_stall@3", "warp@1",
                                   "gyro_dead@1=2", "reboot@1:gcs", "mass_scale@0=0", "reboot@-1",
-                                  "torque_step@2=a,b,c"])
+                                  "torque_step@2=a,b,c", "latency@1=0.1/up", "reboot@1/down",
+                                  "duplicate@1=1.5", "jitter@1=-0.1", "packet_loss@1=0.1/sideways",
+                                  "reorder@1"])
 def test_compact_string_errors_name_the_option(text):
     with pytest.raises(ConfigError) as info:
         parse_fault(text)
@@ -121,6 +129,8 @@ def test_toml_tables():
     ([{"at_s": 1.0, "kind": "attitude_stall"}], "faults[0].value"),
     ([{"at_s": -1.0, "kind": "reboot"}], "faults[0].at_s"),
     ({"at_s": 1.0}, "faults"),
+    ([{"at_s": 1.0, "kind": "packet_loss", "value": 0.1, "direction": "left"}], "faults[0].direction"),
+    ([{"at_s": 1.0, "kind": "gyro_dead", "direction": "up"}], "faults[0].direction"),
 ])
 def test_toml_errors_name_file_and_key(tables, key):
     with pytest.raises(ConfigError) as info:
@@ -135,3 +145,24 @@ def test_event_validation():
         FaultEvent(at=math.inf, kind="reboot")
     with pytest.raises(ValueError):
         FaultEvent(at=1.0, kind="torque_step", value=(1.0, math.nan, 0.0))
+
+
+def test_link_faults_act_per_link_and_direction():
+    schedule = FaultSchedule.from_strings([
+        "packet_loss@0=0.5/down", "packet_loss@0=0.2:gcs/up", "latency@0=0.04:*/up",
+        "latency@0=0.01:companion", "jitter@0=0.005:companion/down", "duplicate@0=0.1:gcs",
+        "reorder@0+1=0.3/up", "latency@0=0.02"])
+    state = schedule.state(0.5)
+    assert state.loss_probability("companion", "down") == pytest.approx(0.5)
+    assert state.loss_probability("companion", "up") == 0.0
+    assert state.loss_probability("gcs", "up") == pytest.approx(0.2)
+    assert state.loss_probability("gcs") == pytest.approx(0.5)         # "down" by default
+    assert state.latency_for("companion", "up") == pytest.approx(0.05)
+    assert state.latency_for("companion", "down") == pytest.approx(0.01)
+    assert state.latency_for("gcs", "up") == pytest.approx(0.04) and state.latency_for("gcs") == 0.0
+    assert state.extra_latency == pytest.approx(0.02)                 # no link: the estimator's
+    assert state.jitter_for("companion") == pytest.approx(0.005) and state.jitter_for("gcs") == 0.0
+    assert state.duplicate_probability("gcs", "up") == pytest.approx(0.1)
+    assert state.duplicate_probability("companion", "up") == 0.0
+    assert state.reorder_probability("gcs", "up") == pytest.approx(0.3)
+    assert schedule.state(1.5).reorder_probability("gcs", "up") == 0.0
