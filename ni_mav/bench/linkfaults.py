@@ -1,7 +1,8 @@
 """``ni-mav bench link``: link faults in flight, one after another, against the real SITL.
 
-``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP; the service flies
-the soak's repeating step script (roll and pitch +-10 deg, a step every 2 s). The SITL's link
+``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP; the service holds
+a fixed reference, roll :data:`ROLL_DEG` (a set-point that needs torque, so that a fault shows in
+the error; a script's steps would restart at every re-engagement). The SITL's link
 faults (:mod:`sitl.vehicle.faults`, applied by :mod:`sitl.server.impairment`) act on the
 companion link, in windows of :data:`FAULT_S` seconds of simulated time, each followed by
 :data:`RECOVER_S` clean seconds; the first window is clean, the baseline. Per window, from the
@@ -9,8 +10,10 @@ service's loop CSV and its printed transitions:
 
 * the outcome: kept flying (ACTIVE throughout), or the failsafe's delay after the onset and its
   reason, and whether (and how soon after the fault ended) the service re-engaged;
-* the roll/pitch tracking error while ACTIVE: RMS and max [deg];
-* the attitude samples the loop ticked on, against the baseline's.
+* the roll/pitch tracking error while ACTIVE: RMS and max [deg]; the vehicle's largest tilt over
+  the window and its recovery, in any state (what a failsafe let it do);
+* the loop's ticks (rows) and the distinct attitude samples they carried (a tick without a new
+  sample holds the last command).
 
 Over the whole run: the records hold everything the service received and sent (the ``.tlog``'s
 packets against the link counters, the CSV's rows against the loop's ticks), so that nothing is
@@ -37,9 +40,12 @@ import numpy as np
 #: Simulated time of the first window's onset [s]: the service is started, configured and
 #: engaged before it.
 FIRST_ONSET_S = 14.0
-#: Seconds of each fault, and of clean flight after it [s] (the re-engagement delay is 2 s).
+#: Seconds of each fault, and of clean flight after it [s]: the re-engagement waits 2 s of clean
+#: link, then the autopilot's OFFBOARD switch, then the step back to the reference settles.
 FAULT_S = 4.0
-RECOVER_S = 4.0
+RECOVER_S = 6.0
+#: The reference held [deg].
+ROLL_DEG = 10.0
 #: The link the faults act on (:func:`sitl.testing.running_sitl` names it).
 LINK = "companion"
 DIRECTIONS = ("down", "up", "both")
@@ -93,12 +99,11 @@ def plan(faults, directions) -> list[Window]:
 def run_link_faults(config_path: Path, windows: list[Window], workdir: Path, seed: int = 0,
                     progress=None) -> dict:
     """Fly through every window (module docstring); the results."""
-    from ni_mav.bench.soak import soak_config
     from ni_mav.bench.timing import _Lines, stop_process
     from sitl.testing import running_sitl
 
     end = windows[-1].onset + FAULT_S + RECOVER_S
-    config = soak_config(config_path, end / 60.0 + 0.5, workdir / "ni-mav-link.toml", 50.0)
+    config = link_config(config_path, workdir / "ni-mav-link.toml")
     log_dir = workdir / "logs"
     specs = [spec for window in windows for spec in window.specs()]
     with running_sitl(truth_log=False, faults=specs, seed=seed) as vehicle:
@@ -131,6 +136,24 @@ def run_link_faults(config_path: Path, windows: list[Window], workdir: Path, see
             "transitions": output.transitions(), "output_tail": output.lines[-12:]}
 
 
+def link_config(source: Path, target: Path) -> Path:
+    """A copy of ``source`` at 250 Hz holding roll :data:`ROLL_DEG` (fixed reference)."""
+    from ni_mav.bench.timing import rate_config
+
+    rate_config(source, 250.0, target)
+    text = target.read_text()
+    start = text.find("[reference]")
+    end = text.find("\n[", start + 1)
+    section = text[start:end if end > 0 else len(text)]
+    fixed = re.sub(r'(?m)^(\s*mode\s*=\s*)"[a-z]+"', r'\1"fixed"', section, count=1)
+    fixed, found = re.subn(r"(?m)^(\s*roll_deg\s*=\s*)[-+0-9.eE]+", rf"\g<1>{ROLL_DEG:g}", fixed,
+                           count=1)
+    if start < 0 or not found:
+        raise ValueError(f"{source}: no [reference] roll_deg to set")
+    target.write_text(text.replace(section, fixed, 1))
+    return target
+
+
 def _read_rows(log_dir: Path) -> dict:
     """Every CSV part's rows, in order, as arrays (``state`` as strings)."""
     from ni_mav.records import read_loop_csv
@@ -156,6 +179,7 @@ def window_results(rows: dict, windows: list[Window], failsafe_reasons: list[str
     if not len(rows["t"]):
         return []
     t, state = sitl_time(rows), np.asarray(rows["state"])
+    boot = np.asarray(rows.get("boot_ms", np.full(t.shape, np.nan)), dtype=float)
     active = state == "ACTIVE"
     entered = np.flatnonzero((state[1:] == "FAILSAFE") & (state[:-1] != "FAILSAFE")) + 1
     errors = np.degrees(np.column_stack([np.asarray(rows[a], float) - np.asarray(rows["ref_" + a], float)
@@ -169,16 +193,27 @@ def window_results(rows: dict, windows: list[Window], failsafe_reasons: list[str
         tracked = tracked[np.all(np.isfinite(tracked), axis=1)]
         result = {"name": window.name, "fault": window.fault, "direction": window.direction,
                   "onset_s": window.onset, "rows": int(during.sum()),
+                  "samples": int(np.unique(boot[during & np.isfinite(boot)]).size),
                   "active_fraction": float(active[during].mean()) if during.any() else 0.0,
                   "failsafes": len(failsafes),
                   "failsafe_after_ms": 1e3 * (t[failsafes[0]] - window.onset) if failsafes else None,
                   "failsafe_reason": (failsafe_reasons[list(entered).index(failsafes[0])]
                                       if failsafes and len(failsafe_reasons) == len(entered) else None),
+                  "max_tilt_deg": _max_tilt_deg(rows, during | after),
                   "rms_deg": float(np.sqrt(np.mean(tracked ** 2))) if tracked.size else math.nan,
                   "max_deg": float(np.max(np.abs(tracked))) if tracked.size else math.nan,
                   "reengaged_after_s": _reengaged_after(t, active, window, after)}
         out.append(result)
     return out
+
+
+def _max_tilt_deg(rows: dict, span) -> float:
+    """The largest tilt of the vehicle [deg] (the angle of its thrust axis from the vertical,
+    ``acos(cos roll cos pitch)``) over ``span``, in any state: what a failsafe let it do too."""
+    roll, pitch = (np.asarray(rows[a], dtype=float)[span] for a in ("roll", "pitch"))
+    cosine = np.cos(roll) * np.cos(pitch)
+    cosine = cosine[np.isfinite(cosine)]
+    return float(np.degrees(np.arccos(np.clip(cosine.min(), -1.0, 1.0)))) if cosine.size else math.nan
 
 
 def _reengaged_after(t, active, window: Window, after) -> float | None:
@@ -236,13 +271,15 @@ def outcome(result: dict) -> str:
 def link_table(result: dict) -> str:
     """The windows as Markdown, then the records check."""
     lines = ["| fault | direction | outcome | re-engaged after the fault | RMS / max error "
-             "while ACTIVE [deg] | samples |", "|---|---|---|---|---:|---:|"]
+             "while ACTIVE [deg] | largest tilt [deg] | ticks / samples |",
+             "|---|---|---|---|---:|---:|---:|"]
     for w in result["windows"]:
         back = w["reengaged_after_s"]
         back = "never left" if back == 0.0 else ("NO" if back is None else f"{back:.1f} s")
         fault = w["fault"] if w["fault"] == "clean" else f"{w['fault']} ({DESCRIPTIONS[w['fault']]})"
         lines.append(f"| {fault} | {w['direction']} | {outcome(w)} | {back} | "
-                     f"{w['rms_deg']:.2f} / {w['max_deg']:.2f} | {w['rows']} |")
+                     f"{w['rms_deg']:.2f} / {w['max_deg']:.2f} | {w['max_tilt_deg']:.1f} | "
+                     f"{w['rows']} / {w['samples']} |")
     r = result["records"]
     lines += ["", f"records: {r['tlog_packets']} tlog packets for {r['received_plus_sent']} "
                   f"received + sent, {r['csv_rows']} CSV rows for {r['loop_ticks']} loop ticks, "

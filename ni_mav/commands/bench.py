@@ -112,9 +112,9 @@ examples:
 """
 
 LINK_HELP = """\
-Start ni-mav-sitl and `ni-mav run` (separate processes, loopback UDP), fly the soak's step script
-(roll and pitch +-10 deg every 2 s), and impair the companion link in the SITL, one fault at a
-time: 4 s of the fault, then 4 s clean; the first window is a clean baseline. Faults:
+Start ni-mav-sitl and `ni-mav run` (separate processes, loopback UDP), hold a 10 deg roll
+reference, and impair the companion link in the SITL, one fault at a
+time: 4 s of the fault, then 6 s clean; the first window is a clean baseline. Faults:
 
   loss-20%       20 % of the messages lost at random
   burst-200ms    everything lost for 200 ms, once a second
@@ -125,7 +125,8 @@ time: 4 s of the fault, then 4 s clean; the first window is a clean baseline. Fa
 
 each on the "down" direction (the autopilot's telemetry, ATTITUDE included), "up" (the service's
 set-points and commands) and both. Per window: kept flying, or failed safe (after how long, why),
-re-engaged (how soon after the fault ended), the roll/pitch error while ACTIVE. Then whether the
+re-engaged (how soon after the fault ended), the roll/pitch error while ACTIVE, and the loop's
+ticks against the attitude samples they carried. Then whether the
 records hold everything the service received and sent (.tlog packets against its link counters,
 CSV rows against its loop ticks).
 

@@ -174,9 +174,18 @@ class HandoffPlan:
 
 
 def failsafe_plan(handoff: str, level_duration: float) -> HandoffPlan:
-    """Hand-back after a fault, per ``[safety] handoff`` ("hold", "level", "stop")."""
+    """Hand-back after a fault, per ``[safety] handoff`` ("hold", "level", "stop").
+
+    "hold" streams the level attitude set-point while it requests HOLD, in every output mode: the
+    switch can take seconds (a request lost on the link is sent again after
+    ``[engage] request_timeout_s``, and PX4 v1.13 returns to OFFBOARD from its own offboard-loss
+    failsafe as soon as set-points flow again), and what is streamed meanwhile is flown for as
+    long. A level attitude is the one set-point the autopilot closes on its own attitude loop;
+    zero torque is open loop (``ni-mav bench link``, 200 ms bursts on both directions: it let a
+    vehicle roll to 127 deg in 0.6 s) and zero rates keep whatever tilt the vehicle had.
+    """
     if handoff == "hold":
-        return HandoffPlan(Stream.SAFE, 0.0)
+        return HandoffPlan(Stream.LEVEL, 0.0)
     if handoff == "level":
         return HandoffPlan(Stream.LEVEL, level_duration)
     if handoff == "stop":

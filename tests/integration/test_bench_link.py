@@ -30,9 +30,12 @@ def test_bursts_fail_safe_and_re_engage_and_random_loss_keeps_flying(tmp_path):
     assert burst["failsafes"] >= 1 and "stale" in burst["failsafe_reason"]
     assert 50.0 <= burst["failsafe_after_ms"] <= 80.0          # the 50 ms timeout, plus a tick
     assert burst["reengaged_after_s"] is not None and burst["reengaged_after_s"] <= 4.0
+    # What the hand-back streams while the HOLD request may be lost in a burst is flown: it must
+    # hold the vehicle up (zero torque, streamed before, let it roll to 127 deg here).
+    assert burst["max_tilt_deg"] < 20.0
     assert loss["failsafes"] == 0 and loss["active_fraction"] > 0.99
-    assert loss["rows"] < 0.95 * clean["rows"]                 # it did lose samples
-    assert loss["max_deg"] < 3.0 * clean["max_deg"] + 1.0
+    assert loss["samples"] < 0.9 * clean["samples"]           # it did lose samples
+    assert loss["max_deg"] < 3.0 * clean["max_deg"] + 1.0 and loss["max_tilt_deg"] < 15.0
     records = result["records"]
     assert records["complete"] and records["tlog_packets"] == records["received_plus_sent"]
     assert "| burst-200ms" in run.stdout and "bench link [" in run.stderr

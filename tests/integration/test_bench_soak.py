@@ -1,5 +1,5 @@
-"""``ni-mav bench soak``, short version: 30 s of flight against the real SITL, sampled every 10 s,
-records capped at 0.25 MB per file so that they rotate (the README's figure is 20 minutes; 30 s
+"""``ni-mav bench soak``, short version: 21 s of flight against the real SITL, sampled every 7 s,
+records capped at 0.25 MB per file so that they rotate (the README's figure is the long run; 21 s
 keeps the whole test run within its 15-minute budget).
 
 Only the resource checks are asserted. The period-error drift is wall-clock timing, which on a
@@ -19,10 +19,10 @@ from ni_mav.bench.soak import TIMING_CHECK
 pytestmark = pytest.mark.integration
 
 
-def test_half_a_minute_of_flight_leaks_nothing_and_the_records_rotate(tmp_path):
+def test_twenty_seconds_of_flight_leak_nothing_and_the_records_rotate(tmp_path):
     out = tmp_path / "soak.json"
-    run = subprocess.run([sys.executable, "-m", "ni_mav", "bench", "soak", "--minutes", "0.5",
-                          "--window", "10", "--max-file-mb", "0.25", "--json", str(out)],
+    run = subprocess.run([sys.executable, "-m", "ni_mav", "bench", "soak", "--minutes", "0.35",
+                          "--window", "7", "--max-file-mb", "0.25", "--json", str(out)],
                          capture_output=True, text=True, timeout=300)
     result = json.loads(out.read_text())
     verdict = result["verdict"]
@@ -36,7 +36,7 @@ def test_half_a_minute_of_flight_leaks_nothing_and_the_records_rotate(tmp_path):
     assert first["tasks"] is not None and last["tasks"] == first["tasks"]
     assert last["fds"] <= first["fds"]
     assert verdict["checks"]["rss slope [kB/min]"][1]
-    print(f"measured: 30 s soak: RSS {first['rss_kb'] / 1024:.1f} -> {last['rss_kb'] / 1024:.1f} MB, "
+    print(f"measured: 21 s soak: RSS {first['rss_kb'] / 1024:.1f} -> {last['rss_kb'] / 1024:.1f} MB, "
           f"fds {first['fds']} -> {last['fds']}, tasks {first['tasks']} -> {last['tasks']}, "
           f"{result['record_files']} record files, failsafes {result['failsafes']}, "
           f"period p50 drift {1e6 * verdict['checks'][TIMING_CHECK][0]:.0f} us (not asserted)")

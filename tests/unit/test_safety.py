@@ -90,7 +90,8 @@ def test_fault_monitor_clear_time_starts_when_the_last_fault_goes():
 
 
 @pytest.mark.parametrize("handoff, stream, hold_after", [
-    ("hold", Stream.SAFE, 0.0), ("level", Stream.LEVEL, 2.5), ("stop", Stream.NONE, None),
+    # "hold" streams level while it asks: the switch may take seconds (failsafe_plan docstring).
+    ("hold", Stream.LEVEL, 0.0), ("level", Stream.LEVEL, 2.5), ("stop", Stream.NONE, None),
 ])
 def test_failsafe_plans(handoff, stream, hold_after):
     plan = failsafe_plan(handoff, 2.5)
