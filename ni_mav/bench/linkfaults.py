@@ -2,7 +2,7 @@
 
 ``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP; the service holds
 a fixed reference, roll :data:`ROLL_DEG` (a set-point that needs torque, so that a fault shows in
-the error; a script's steps would restart at every re-engagement). The SITL's link
+the error; a script's steps would restart at every re-engagement), and its height. The SITL's link
 faults (:mod:`sitl.vehicle.faults`, applied by :mod:`sitl.server.impairment`) act on the
 companion link, in windows of :data:`FAULT_S` seconds of simulated time, each followed by
 :data:`RECOVER_S` clean seconds; the first window is clean, the baseline. Per window, from the
@@ -137,11 +137,17 @@ def run_link_faults(config_path: Path, windows: list[Window], workdir: Path, see
 
 
 def link_config(source: Path, target: Path) -> Path:
-    """A copy of ``source`` at 250 Hz holding roll :data:`ROLL_DEG` (fixed reference)."""
+    """A copy of ``source`` at 250 Hz holding roll :data:`ROLL_DEG` (fixed reference) and its
+    height (``[thrust] mode = "altitude"``: with hover thrust the vehicle sinks a few cm/s, which
+    over the whole bench's 3 minutes would put it on the ground)."""
     from ni_mav.bench.timing import rate_config
 
     rate_config(source, 250.0, target)
     text = target.read_text()
+    text, found = re.subn(r'(?m)^(\s*mode\s*=\s*)"(hover|fixed|altitude)"', r'\1"altitude"', text,
+                          count=1)
+    if not found:
+        raise ValueError(f"{source}: no [thrust] mode to set")
     start = text.find("[reference]")
     end = text.find("\n[", start + 1)
     section = text[start:end if end > 0 else len(text)]
