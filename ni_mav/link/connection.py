@@ -143,6 +143,16 @@ class MavlinkConnection:
         return await self._queue.get()
 
     @property
+    def device_lost(self) -> bool:
+        """A serial device that went away (unplugged) and is being opened again."""
+        return bool(getattr(self.transport, "down", False))
+
+    @property
+    def reconnects(self) -> int:
+        """Times a lost serial device was opened again."""
+        return int(getattr(self.transport, "reconnects", 0))
+
+    @property
     def can_send(self) -> bool:
         """Whether a message would leave now (``udpin`` knows no peer until the autopilot spoke)."""
         return self.transport is not None and getattr(self.transport, "peer", True) is not None

@@ -29,11 +29,14 @@ class Fault(Enum):
     STALE_POSITION = "LOCAL_POSITION_NED stale (altitude thrust mode)"
     LOOP_STALL = "control loop stalled"
     RATE_LOOP_CHANGED = "the autopilot's rate loop changed: the gains must be certified again"
+    DEVICE_LOST = "serial device lost (unplugged?)"
 
 
 #: Faults after which the autopilot must be configured again (message intervals are lost, or in
-#: rates mode the rate loop the gains were certified through is not the vehicle's any more).
-RECONFIGURE_FAULTS = frozenset({Fault.REBOOT, Fault.HEARTBEAT_LOST, Fault.RATE_LOOP_CHANGED})
+#: rates mode the rate loop the gains were certified through is not the vehicle's any more; a
+#: device plugged in again may be a USB link the autopilot restarted with its default streams).
+RECONFIGURE_FAULTS = frozenset({Fault.REBOOT, Fault.HEARTBEAT_LOST, Fault.RATE_LOOP_CHANGED,
+                                Fault.DEVICE_LOST})
 
 
 # ------------------------------------------------------------------------ sample predicates
@@ -80,6 +83,8 @@ class SafetyInputs:
     position_arrival : float or None
         Latest LOCAL_POSITION_NED (only checked when ``need_position``).
     need_position : bool
+    device_lost : bool
+        The serial device went away and is being opened again.
     """
 
     now: float
@@ -90,6 +95,7 @@ class SafetyInputs:
     rate_loop_changed: bool = False
     position_arrival: float | None = None
     need_position: bool = False
+    device_lost: bool = False
 
 
 def faults(inputs: SafetyInputs, limits) -> frozenset[Fault]:
@@ -114,6 +120,8 @@ def faults(inputs: SafetyInputs, limits) -> frozenset[Fault]:
         found.add(Fault.REBOOT)
     if inputs.rate_loop_changed:
         found.add(Fault.RATE_LOOP_CHANGED)
+    if inputs.device_lost:
+        found.add(Fault.DEVICE_LOST)
     if inputs.need_position and not is_fresh(inputs.position_arrival, inputs.now,
                                              limits.position_timeout):
         found.add(Fault.STALE_POSITION)

@@ -129,6 +129,7 @@ class NiMavService:
             config.link, connect, accept_upstream=config.reference.mode == "mavlink",
             recorder=self.records.record_packet if self.records.tlog else None)
         self.vehicle = VehicleView(self.link.counters)
+        self._reconnects_seen = 0
         self.configurator = Configurator(self.link, self.vehicle, config, self.clock)
         self.controller = build_attitude_controller(config.controller, config.loop.rate_hz,
                                                     prefilter=config.reference.prefilter)
@@ -430,9 +431,10 @@ class NiMavService:
         """Safety checks, then the current state's rules; what was sent."""
         present = self.monitor.update(now, faults(self._safety_inputs(now), self.config.safety))
         self.counters.reboots += Fault.REBOOT in present
-        again = present & {Fault.REBOOT, Fault.RATE_LOOP_CHANGED}
+        again = [f.value for f in present & {Fault.REBOOT, Fault.RATE_LOOP_CHANGED}]
+        again += ["serial device back"] if self._take_reconnect() else []
         if again and self.state is State.STANDBY and not self._autopilot_offboard():
-            self._reconfigure(", ".join(sorted(f.value for f in again)) + " while in STANDBY")
+            self._reconfigure(", ".join(sorted(again)) + " while in STANDBY")
             return _Output()
         handler = {State.STANDBY: self._standby, State.ACTIVE: self._active,
                    State.FAILSAFE: self._failsafe}[self.state]
@@ -446,7 +448,14 @@ class NiMavService:
                             reboot_seen=self.vehicle.take_reboot(),
                             rate_loop_changed=self._take_rate_loop_change(),
                             position_arrival=self.vehicle.position_arrival,
-                            need_position=self.config.thrust.mode == "altitude")
+                            need_position=self.config.thrust.mode == "altitude",
+                            device_lost=self.link.device_lost)
+
+    def _take_reconnect(self) -> bool:
+        """True once after the serial device came back (:mod:`ni_mav.link.serial`)."""
+        count = self.link.reconnects
+        back, self._reconnects_seen = count != self._reconnects_seen, count
+        return back
 
     def _take_rate_loop_change(self) -> bool:
         """True once when, in rates mode, the autopilot announced a rate-loop parameter other than

@@ -55,7 +55,7 @@ class LinkImpairment:
         queued = self._last_due.get(key, -math.inf) - now     # the previous message's delay
         if not fault.link_events:
             return (max(0.0, queued),)
-        if self._draw(fault.loss_probability(link, direction)):
+        if fault.unplugged(link) or self._draw(fault.loss_probability(link, direction)):
             return ()
         delay = fault.latency_for(link, direction)
         jitter = fault.jitter_for(link, direction)

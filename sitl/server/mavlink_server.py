@@ -205,6 +205,8 @@ class MavlinkServer:
 
     def _physics_step(self) -> None:
         self.sim.step()
+        if self.sim.fault.link_events or any(getattr(c.link, "unplugged", False) for c in self.channels):
+            self._plug_links()
         if self.sim.reboots != self._reboots_seen:
             self._reboots_seen = self.sim.reboots
             for channel in self.channels:
@@ -237,6 +239,20 @@ class MavlinkServer:
                     built[msg_id] = self.telemetry.build(msg_id)
                 if built[msg_id] is not None:       # e.g. RC_CHANNELS from PX4 without RC
                     self._send(channel, built[msg_id])
+
+    def _plug_links(self) -> None:
+        """The ``unplug`` fault on pty links: take the device away, bring a new one back."""
+        for channel in self.channels:
+            link = channel.link
+            if not hasattr(link, "unplug"):
+                continue                   # a UDP link: the impairment drops everything instead
+            pulled = self.sim.fault.unplugged(channel.name)
+            if pulled and not link.unplugged:
+                link.unplug()
+                self.report(f"{channel.name}: unplugged")
+            elif not pulled and link.unplugged:
+                link.replug()
+                self.report(link.describe() + " (plugged in again)")
 
     def _send_link_node_status(self) -> None:
         """PX4: LINK_NODE_STATUS on every link once a second (:mod:`sitl.px4.link_node_status`)."""

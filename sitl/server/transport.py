@@ -50,11 +50,14 @@ class LinkSpec:
     kind: str
     host: str = ""
     port: int = 0
+    path: str = ""
 
     @property
     def url(self) -> str:
-        """The mavutil-style spelling (``udpout:127.0.0.1:14540``, ``pty``)."""
-        return PTY if self.kind == PTY else f"{self.kind}:{self.host}:{self.port}"
+        """The mavutil-style spelling (``udpout:127.0.0.1:14540``, ``pty``, ``pty:PATH``)."""
+        if self.kind == PTY:
+            return f"{PTY}:{self.path}" if self.path else PTY
+        return f"{self.kind}:{self.host}:{self.port}"
 
 
 def parse_link_spec(text: str, index: int) -> LinkSpec:
@@ -80,6 +83,11 @@ def parse_link_spec(text: str, index: int) -> LinkSpec:
         raise ValueError(f"bad link name {name!r} in {text!r}: use letters, digits and _")
     if url == PTY:
         return LinkSpec(name, PTY)
+    if url.startswith(PTY + ":"):
+        path = url[len(PTY) + 1:]
+        if not path:
+            raise ValueError(f"bad link {text!r}: pty:PATH needs a path for the stable name")
+        return LinkSpec(name, PTY, path=path)
     endpoint = parse_connection(url)
     if not endpoint.is_udp:
         raise ValueError(f"bad link {text!r}: the SITL offers udpout:HOST:PORT, udpin:HOST:PORT "
@@ -177,7 +185,13 @@ class UdpLink(Link, asyncio.DatagramProtocol):
 
 
 class PtyLink(Link):
-    """A raw pseudo-terminal; the companion opens :attr:`path` as its serial port."""
+    """A raw pseudo-terminal; the companion opens :attr:`path` as its serial port.
+
+    With ``pty:PATH`` the link also keeps a symbolic link ``PATH`` to the pty, as udev keeps
+    ``/dev/serial/by-id/...`` to a USB serial adapter: :meth:`unplug` takes the device away (the
+    companion's reads fail with EIO, the name disappears) and :meth:`replug` brings a new pty
+    back under the same name.
+    """
 
     whole_packets = False
 
@@ -186,13 +200,28 @@ class PtyLink(Link):
         self.master: int | None = None
         self.slave: int | None = None
         self.path = ""
+        self.unplugged = False
 
     async def open(self) -> None:
+        self.replug()
+
+    def replug(self) -> None:
+        """A new pty (and the stable name pointing at it)."""
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         os.set_blocking(self.master, False)
         self.path = os.ttyname(self.slave)
+        if self.spec.path:
+            staged = f"{self.spec.path}.{os.getpid()}.new"
+            os.symlink(self.path, staged)
+            os.replace(staged, self.spec.path)
         asyncio.get_running_loop().add_reader(self.master, self._readable)
+        self.unplugged = False
+
+    def unplug(self) -> None:
+        """The cable pulled: the pty closed, its stable name gone."""
+        self.close()
+        self.unplugged = True
 
     def fileno(self) -> int | None:
         return self.master
@@ -208,13 +237,16 @@ class PtyLink(Link):
     def send(self, data: bytes) -> bool:
         # The slave end is kept open by us, so writes never fail with EIO; when the companion does
         # not read, the pty buffer fills and packets are dropped, as on a congested UART.
+        if self.master is None:
+            return False
         try:
             return os.write(self.master, data) == len(data)
         except (BlockingIOError, OSError):
             return False
 
     def describe(self) -> str:
-        return f"{self.name}: pty: {self.path}"
+        stable = f" (as {self.spec.path})" if self.spec.path else ""
+        return f"{self.name}: pty: {self.path}{stable}"
 
     def close(self) -> None:
         if self.master is not None:
@@ -225,6 +257,8 @@ class PtyLink(Link):
             os.close(self.master)
             os.close(self.slave)
             self.master = self.slave = None
+        if self.spec.path and os.path.islink(self.spec.path):
+            os.unlink(self.spec.path)
 
 
 def make_link(spec: LinkSpec, on_receive: ReceiveCallback) -> Link:

@@ -12,6 +12,9 @@ Kinds (``value`` units in brackets; ``duration = 0`` means "from ``at`` on, for 
 ``duplicate``       probability 0..1 that a message on ``link`` (or every link) arrives twice.
 ``reorder``         probability 0..1 that a message on ``link`` (or every link) is held back by
                     :data:`REORDER_HOLD_S`, so that the messages after it overtake it.
+``unplug``          the cable pulled for ``duration`` (> 0) seconds: a pty link's device goes
+                    away (the companion's reads fail) and a new one comes back under the link's
+                    stable name (``pty:PATH``); a UDP link carries nothing either way meanwhile.
 ``attitude_stall``  no ``ATTITUDE`` messages for ``duration`` (> 0) seconds.
 ``reboot``          one-shot autopilot reboot at ``at`` (``duration`` > 0: the down time, else the
                     autopilot's default); delivered once by :meth:`FaultSchedule.pop_oneshots`.
@@ -42,12 +45,13 @@ import numpy as np
 
 from ni_mav.errors import ConfigError
 
-KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder", "attitude_stall", "reboot",
+KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder", "unplug", "attitude_stall",
+         "reboot",
          "gyro_stuck", "gyro_dead", "torque_step", "torque_impulse", "mass_scale", "inertia_scale", "motor_lag_scale")
 ONESHOT_KINDS = ("reboot",)
 SCALE_KINDS = ("mass_scale", "inertia_scale", "motor_lag_scale")
 TORQUE_KINDS = ("torque_step", "torque_impulse")
-LINK_KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder")
+LINK_KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder", "unplug")
 PROBABILITY_KINDS = ("packet_loss", "duplicate", "reorder")
 DIRECTIONS = ("both", "down", "up")
 ALL_LINKS = "*"
@@ -150,10 +154,12 @@ def _event_problem(event: FaultEvent) -> str | None:
         return "a value > 0 (the scale factor)"
     if kind in TORQUE_KINDS and not _is_vector3(value):
         return "a value of 3 numbers (the body torque, N m)"
-    if kind in ("attitude_stall", "reboot", "gyro_stuck", "gyro_dead") and value is not None:
+    if kind in ("attitude_stall", "reboot", "gyro_stuck", "gyro_dead", "unplug") and value is not None:
         return "no value"
-    if kind == "attitude_stall" and event.duration <= 0:
+    if kind in ("attitude_stall", "unplug") and event.duration <= 0:
         return "a duration > 0 s"
+    if kind == "unplug" and event.direction != "both":
+        return "no direction (a pulled cable cuts both)"
     return None
 
 
@@ -218,6 +224,10 @@ class FaultState:
     def latency_for(self, link: str, direction: str = "down") -> float:
         """Extra delay [s] of messages on ``link`` in ``direction``."""
         return sum(self._link_values("latency", link, direction))
+
+    def unplugged(self, link: str) -> bool:
+        """Whether ``link``'s cable is pulled now."""
+        return any(e.kind == "unplug" and e.acts_on(link, "down") for e in self.link_events)
 
     def jitter_for(self, link: str, direction: str = "down") -> float:
         """Largest random extra delay [s] of messages on ``link`` in ``direction``."""

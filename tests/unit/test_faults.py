@@ -92,6 +92,7 @@ def test_oneshots_are_delivered_once_in_order():
                                             direction="down")),
     ("jitter@0=0.01:companion", FaultEvent(at=0.0, kind="jitter", value=0.01, link="companion")),
     ("duplicate@1=0.2/up", FaultEvent(at=1.0, kind="duplicate", value=0.2, direction="up")),
+    ("unplug@9+2:serial", FaultEvent(at=9.0, kind="unplug", duration=2.0, link="serial")),
 ])
 def test_compact_strings(text, expected):
     assert parse_fault(text) == expected
@@ -103,7 +104,7 @@ def test_compact_strings(text, expected):
                                   "gyro_dead@1=2", "reboot@1:gcs", "mass_scale@0=0", "reboot@-1",
                                   "torque_step@2=a,b,c", "latency@1=0.1/up", "reboot@1/down",
                                   "duplicate@1=1.5", "jitter@1=-0.1", "packet_loss@1=0.1/sideways",
-                                  "reorder@1"])
+                                  "reorder@1", "unplug@1", "unplug@1+2=1", "unplug@1+2/up"])
 def test_compact_string_errors_name_the_option(text):
     with pytest.raises(ConfigError) as info:
         parse_fault(text)
@@ -166,3 +167,10 @@ def test_link_faults_act_per_link_and_direction():
     assert state.duplicate_probability("companion", "up") == 0.0
     assert state.reorder_probability("gcs", "up") == pytest.approx(0.3)
     assert schedule.state(1.5).reorder_probability("gcs", "up") == 0.0
+
+
+def test_unplug_cuts_one_link_both_ways_while_it_lasts():
+    schedule = FaultSchedule.from_strings(["unplug@9+2:serial"])
+    assert not schedule.state(8.9).unplugged("serial")
+    assert schedule.state(9.5).unplugged("serial") and not schedule.state(9.5).unplugged("companion")
+    assert not schedule.state(11.0).unplugged("serial")

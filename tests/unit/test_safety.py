@@ -70,6 +70,7 @@ def inputs(**overrides):
     ({"heartbeat_arrival": 6.9}, {Fault.HEARTBEAT_LOST}),
     ({"heartbeat_arrival": None}, {Fault.HEARTBEAT_LOST}),
     ({"reboot_seen": True}, {Fault.REBOOT}),
+    ({"device_lost": True}, {Fault.DEVICE_LOST}),
     ({"need_position": True, "position_arrival": 9.0}, {Fault.STALE_POSITION}),
     ({"need_position": True, "position_arrival": 9.8}, set()),
     ({"position_arrival": None}, set()),  # position not needed

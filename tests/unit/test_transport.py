@@ -13,6 +13,7 @@ from sitl.server.transport import LinkSpec, parse_link_spec
     ("gcs=udpout:10.0.0.2:14550", 1, LinkSpec("gcs", "udpout", "10.0.0.2", 14550)),
     ("udp:0.0.0.0:14550", 0, LinkSpec("link0", "udpin", "0.0.0.0", 14550)),
     ("pty", 2, LinkSpec("link2", "pty")),
+    ("serial=pty:/tmp/ttyNIMAV", 1, LinkSpec("serial", "pty", path="/tmp/ttyNIMAV")),
     ("serial=pty", 0, LinkSpec("serial", "pty")),
 ])
 def test_parse_link_spec(text, index, expected):
@@ -22,7 +23,7 @@ def test_parse_link_spec(text, index, expected):
 
 
 @pytest.mark.parametrize("text", ["udpout:127.0.0.1", "udpin:host:99999", "/dev/ttyUSB0:57600",
-                                  "bad name=udpout:127.0.0.1:1", "tcp:127.0.0.1:5760"])
+                                  "bad name=udpout:127.0.0.1:1", "tcp:127.0.0.1:5760", "pty:"])
 def test_bad_link_specs_are_refused(text):
     with pytest.raises(ValueError):
         parse_link_spec(text, 0)
