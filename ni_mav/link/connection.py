@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -23,6 +24,8 @@ from ni_mav.link.udp import open_udp
 log = logging.getLogger(__name__)
 
 QUEUE_SIZE = 4096
+#: Our last HEARTBEATs kept to recognise them when a routing loop sends them back (1 Hz: 8 s).
+SENT_HEARTBEATS_KEPT = 8
 Recorder = Callable[[bytes], None]
 
 
@@ -73,6 +76,11 @@ class MavlinkConnection:
         self.transport = None
         #: Other nodes heard with a HEARTBEAT (their traffic counts as forwarded, not foreign).
         self.known_nodes: set[tuple[int, int]] = set()
+        #: Arrival [s] of the last HEARTBEAT with our own ids that we did not send: a second
+        #: companion configured with the same ids (None: never). Our own HEARTBEATs coming back
+        #: (a routing loop) are told apart by their bytes (:attr:`_sent_heartbeats`).
+        self.twin_heard_at: float | None = None
+        self._sent_heartbeats: deque[bytes] = deque(maxlen=SENT_HEARTBEATS_KEPT)
         self._queue: asyncio.Queue[Received] = asyncio.Queue(QUEUE_SIZE)
         #: ``handler(message, arrival)`` for the autopilot's messages, called inside the datagram
         #: callback instead of queueing them (the service's compute-on-sample path); None queues.
@@ -112,7 +120,7 @@ class MavlinkConnection:
                 self.recorder(bytes(message.get_msgbuf()))
             source = self.identity.classify(message)
             if source is Source.FOREIGN:
-                self._count_other(message)
+                self._count_other(message, arrival)
                 continue
             if source is Source.AUTOPILOT:
                 self.transport.set_peer(addr)
@@ -124,12 +132,15 @@ class MavlinkConnection:
             except asyncio.QueueFull:
                 self.counters.dropped += 1
 
-    def _count_other(self, message) -> None:
+    def _count_other(self, message, arrival: float) -> None:
         """Another node's traffic: ``forwarded`` once it has sent a HEARTBEAT (and is not us),
-        else ``foreign``."""
+        else ``foreign``; a HEARTBEAT with our ids that is not one of ours marks a twin."""
         node = (message.get_srcSystem(), message.get_srcComponent())
         if node == (self.identity.system_id, self.identity.component_id):
             self.counters.foreign += 1          # claims to be us: spoofed, or looped back
+            if message.get_type() == "HEARTBEAT" \
+                    and bytes(message.get_msgbuf()) not in self._sent_heartbeats:
+                self.twin_heard_at = arrival
             return
         if message.get_type() == "HEARTBEAT":
             self.known_nodes.add(node)
@@ -164,6 +175,8 @@ class MavlinkConnection:
             self.counters.send_failed += 1
             return False
         self.counters.sent += 1
+        if message.get_type() == "HEARTBEAT":
+            self._sent_heartbeats.append(bytes(data))
         if self.recorder is not None:
             self.recorder(data)
         return True

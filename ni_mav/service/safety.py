@@ -30,6 +30,7 @@ class Fault(Enum):
     LOOP_STALL = "control loop stalled"
     RATE_LOOP_CHANGED = "the autopilot's rate loop changed: the gains must be certified again"
     DEVICE_LOST = "serial device lost (unplugged?)"
+    TWIN = "another node sends HEARTBEAT with this service's ids (a second companion?)"
 
 
 #: Faults after which the autopilot must be configured again (message intervals are lost, or in
@@ -85,6 +86,10 @@ class SafetyInputs:
     need_position : bool
     device_lost : bool
         The serial device went away and is being opened again.
+    twin_arrival : float or None
+        Latest HEARTBEAT from another node with this service's own ids: the autopilot cannot
+        tell two companions with the same ids apart, so neither may fly while both talk (a
+        fault for ``heartbeat_timeout`` after the last one).
     """
 
     now: float
@@ -96,6 +101,7 @@ class SafetyInputs:
     position_arrival: float | None = None
     need_position: bool = False
     device_lost: bool = False
+    twin_arrival: float | None = None
 
 
 def faults(inputs: SafetyInputs, limits) -> frozenset[Fault]:
@@ -122,6 +128,8 @@ def faults(inputs: SafetyInputs, limits) -> frozenset[Fault]:
         found.add(Fault.RATE_LOOP_CHANGED)
     if inputs.device_lost:
         found.add(Fault.DEVICE_LOST)
+    if is_fresh(inputs.twin_arrival, inputs.now, limits.heartbeat_timeout):
+        found.add(Fault.TWIN)
     if inputs.need_position and not is_fresh(inputs.position_arrival, inputs.now,
                                              limits.position_timeout):
         found.add(Fault.STALE_POSITION)

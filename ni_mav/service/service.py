@@ -449,7 +449,8 @@ class NiMavService:
                             rate_loop_changed=self._take_rate_loop_change(),
                             position_arrival=self.vehicle.position_arrival,
                             need_position=self.config.thrust.mode == "altitude",
-                            device_lost=self.link.device_lost)
+                            device_lost=self.link.device_lost,
+                            twin_arrival=self.link.twin_heard_at)
 
     def _take_reconnect(self) -> bool:
         """True once after the serial device came back (:mod:`ni_mav.link.serial`)."""

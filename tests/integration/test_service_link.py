@@ -129,3 +129,52 @@ def test_serial_link_through_the_sitl_pty():
     assert_flew_undisturbed(flight)
     assert flight.report.attitude_rate_hz > 0.9 * CONFIG.loop.rate_hz
     assert flight.report.link["bad_crc"] == 0
+
+
+class Twin:
+    """A second companion with the service's own ids (1/191) on the SITL's ground-station link:
+    the SITL forwards its HEARTBEAT to the service's link, as PX4's forwarding does."""
+
+    def __init__(self, url: str) -> None:
+        from pymavlink import mavutil
+        self.conn = mavutil.mavlink_connection(url, source_system=1, source_component=191)
+        self.conn.mav.seq = 100
+        self.sent = 0
+        self.last = 0.0
+
+    def poll(self, now: float) -> None:
+        """HEARTBEAT at 5 Hz, and keep the link's receive buffer drained."""
+        while self.conn.recv_msg() is not None:
+            pass
+        if now - self.last >= 0.2:
+            self.conn.mav.heartbeat_send(18, 8, 0, 0, 4)
+            self.sent, self.last = self.sent + 1, now
+
+
+def test_a_second_companion_with_the_same_ids_stops_the_flight_until_it_is_gone():
+    with running_sitl() as vehicle:
+        twin = Twin(vehicle.gcs_url)
+        window = {}
+
+        def on_poll(service):
+            now = service.clock()
+            if service.state is State.ACTIVE and "start" not in window and engaged_for(service) > 1.0:
+                window["start"] = now
+            if "start" in window and now - window["start"] < 2.0:
+                twin.poll(now)
+            elif "start" in window:
+                window.setdefault("end", now)
+
+        flight = fly(CONFIG, vehicle.companion_url, timeout=60, on_poll=on_poll,
+                     until=lambda s: "end" in window and s.state is State.ACTIVE)
+    history = flight.service.machine.history
+    sequence = [t.new for t in history]
+    assert flight.reason == "condition met", history
+    assert twin.sent >= 8
+    failsafe = sequence.index(State.FAILSAFE)
+    assert "second companion" in history[failsafe].reason
+    assert history[failsafe].time - window["start"] < 1.0          # at its first HEARTBEAT
+    back = [t for t in history[failsafe:] if t.new is State.ACTIVE][0]
+    # Not while it talks: the fault lasts a heartbeat timeout (3 s) after its last HEARTBEAT.
+    assert back.time >= window["end"] + CONFIG.safety.heartbeat_timeout
+    assert flight.report.loop["engagements"] == 2

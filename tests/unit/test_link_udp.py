@@ -139,3 +139,26 @@ def test_recorder_sees_traffic_in_both_directions():
         connection.close()
 
     asyncio.run(scenario())
+
+
+def test_a_second_companion_with_our_ids_is_told_from_our_own_heartbeats_looped_back():
+    async def scenario():
+        port = free_port()
+        connection = MavlinkConnection(f"udpin:127.0.0.1:{port}", IDENTITY)
+        await connection.open()
+        autopilot, twin = Peer(1, 1), Peer(1, 191)
+        autopilot.send(autopilot.heartbeat(), port)          # the service learns its peer
+        await receive_all(connection, 0.1)
+        assert connection.send(connection.mav.heartbeat_encode(18, 8, 0, 0, 4))
+        await asyncio.sleep(0.05)
+        ours = autopilot.sock.recv(65536)
+        autopilot.send(ours, port)                           # a routing loop sends it back
+        await asyncio.sleep(0.05)
+        assert connection.twin_heard_at is None and connection.counters.foreign == 1
+        twin.mav.seq = 77          # the same ids and content, but not one of our packets
+        twin.send(twin.mav.heartbeat_encode(18, 8, 0, 0, 4).pack(twin.mav), port)
+        await asyncio.sleep(0.05)
+        assert connection.twin_heard_at is not None and connection.counters.foreign == 2
+        connection.close()
+
+    asyncio.run(scenario())

@@ -71,6 +71,8 @@ def inputs(**overrides):
     ({"heartbeat_arrival": None}, {Fault.HEARTBEAT_LOST}),
     ({"reboot_seen": True}, {Fault.REBOOT}),
     ({"device_lost": True}, {Fault.DEVICE_LOST}),
+    ({"twin_arrival": 8.0}, {Fault.TWIN}),
+    ({"twin_arrival": 6.9}, set()),                     # not heard for a heartbeat timeout
     ({"need_position": True, "position_arrival": 9.0}, {Fault.STALE_POSITION}),
     ({"need_position": True, "position_arrival": 9.8}, set()),
     ({"position_arrival": None}, set()),  # position not needed
