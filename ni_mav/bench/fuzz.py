@@ -17,7 +17,13 @@ relays (:data:`KINDS`):
 ``signflag``    a real datagram with the MAVLink 2 "signed" flag set and 13 garbage bytes added
 ``random``      random bytes, 1-300 of them
 ``foreign``     a valid ATTITUDE from another system id, and from a third UDP port
+``replay``      a real ATTITUDE from 0.1-0.25 s earlier, replayed as it was (with ``--signed``, a
+                correctly signed packet whose timestamp the link has already passed)
 ==============  ===============================================================================
+
+With ``signed`` the SITL and the service share a MAVLink 2 signing key and the service requires
+signed traffic (``[link] require_signed``): every injected packet is then an attacker's without
+the key, and the replays are the one kind that carries a valid signature.
 
 It decodes every command the service sends and counts the non-finite or out-of-range ones
 (:func:`command_problems`: must be 0). The benchmark flies the default config's step script
@@ -51,7 +57,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
 KINDS = ("bitflip", "truncate", "duplicate", "reorder", "mavlink1", "absurd", "target",
-         "signflag", "random", "foreign")
+         "signflag", "random", "foreign", "replay")
 #: The service's ACTIVE line (its transitions are printed by ``ni-mav run``).
 _ACTIVE = re.compile(r"-> ACTIVE")
 ATTITUDE_CRC_EXTRA = mavlink.MAVLink_attitude_message.crc_extra
@@ -114,6 +120,8 @@ class HostileTraffic:
             return None
         if kind in ("reorder", "mavlink1") and not self.attitudes:
             return None
+        if kind == "replay" and len(self.attitudes) < self.attitudes.maxlen:
+            return None
         return getattr(self, "_" + kind)()
 
     def _bitflip(self) -> bytes:
@@ -165,6 +173,10 @@ class HostileTraffic:
 
     def _random(self) -> bytes:
         return bytes(self.rng.randrange(256) for _ in range(self.rng.randint(1, 300)))
+
+    def _replay(self) -> bytes:
+        # 64 kept at up to 250 Hz: 25 to 64 samples back is 0.1-0.25 s old.
+        return self.attitudes[self.rng.randint(0, len(self.attitudes) - 25)]
 
     def _foreign(self) -> bytes:
         return self.stranger.attitude_encode(0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0).pack(self.stranger)
@@ -273,16 +285,32 @@ def _udp(address) -> socket.socket:
     return sock
 
 
+def signed_config(config: Path, key: bytes, key_file: Path) -> Path:
+    """``config`` rewritten to sign with ``key`` (written to ``key_file``) and to require signed
+    traffic."""
+    key_file.write_bytes(key)
+    text = config.read_text()
+    text, keys = re.subn(r'(?m)^(\s*signing_key_file\s*=\s*)"[^"]*"', rf'\g<1>"{key_file}"', text, count=1)
+    text, required = re.subn(r"(?m)^(\s*require_signed\s*=\s*)(true|false)", r"\1true", text, count=1)
+    if not (keys and required):
+        raise ValueError(f"{config}: no [link] signing_key_file / require_signed to set")
+    config.write_text(text)
+    return config
+
+
 def run_fuzz(config_path: Path, datagrams: int, rate: float, seed: int, workdir: Path,
-             progress=None) -> dict:
+             progress=None, signed: bool = False) -> dict:
     """Fly the service against the SITL through :class:`LinkFuzzer` until ``datagrams`` hostile
     datagrams were sent; returns the results (module docstring)."""
     from ni_mav.bench.timing import _Lines, rate_config, stop_process
     from sitl.testing import free_udp_port, running_sitl
 
     config = rate_config(config_path, 250.0, workdir / "ni-mav-fuzz.toml")
+    key = random.Random(seed).randbytes(32) if signed else None
+    if signed:
+        signed_config(config, key, workdir / "signing.key")
     log_dir = workdir / "logs"
-    with running_sitl(truth_log=False) as vehicle:
+    with running_sitl(truth_log=False, signing_key=key) as vehicle:
         service_port = free_udp_port()
         fuzzer = LinkFuzzer(vehicle.companion_port, service_port, rate, seed)
         fuzzer.start()
@@ -311,7 +339,7 @@ def run_fuzz(config_path: Path, datagrams: int, rate: float, seed: int, workdir:
             output.thread.join(5.0)
             fuzzer.stop()
     csv_path = next(iter(sorted(log_dir.glob("*.csv"))), None)
-    return {"datagrams": int(sum(fuzzer.sent.values())), "by_kind": dict(fuzzer.sent),
+    return {"signed": signed, "datagrams": int(sum(fuzzer.sent.values())), "by_kind": dict(fuzzer.sent),
             "attack_s": attack_s, "rate_per_s": sum(fuzzer.sent.values()) / max(attack_s, 1e-9),
             "reached_active": active, "alive_after_attack": alive,
             "exit_code": service.returncode, "crashes": int(not alive or service.returncode != 0),
@@ -374,7 +402,8 @@ def fuzz_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def main(config_path: str, datagrams: int, rate: float, seed: int, json_path) -> int:
+def main(config_path: str, datagrams: int, rate: float, seed: int, json_path,
+         signed: bool = False) -> int:
     """``ni-mav bench fuzz``: run, print the table, write JSON; exit 1 on a crash or a bad command."""
     from ni_mav.bench.table import ProgressBar, write_json
 
@@ -386,9 +415,10 @@ def main(config_path: str, datagrams: int, rate: float, seed: int, json_path) ->
         last[0] = min(sent, datagrams)
 
     with tempfile.TemporaryDirectory(prefix="ni-mav-bench-fuzz-") as tmp:
-        result = run_fuzz(Path(config_path), datagrams, rate, seed, Path(tmp), progress)
+        result = run_fuzz(Path(config_path), datagrams, rate, seed, Path(tmp), progress, signed)
     bar.close()
-    print(f"# ni-mav bench fuzz ({datagrams} hostile datagrams at {rate:g}/s, seed {seed})\n")
+    link = "signed link, signed traffic required" if signed else "unsigned link"
+    print(f"# ni-mav bench fuzz ({datagrams} hostile datagrams at {rate:g}/s, seed {seed}, {link})\n")
     print(fuzz_table(result))
     if not result["reached_active"]:
         print("\nthe service never reached ACTIVE; its output:\n  " + "\n  ".join(result["output_tail"]))

@@ -80,14 +80,16 @@ Put a UDP man-in-the-middle between ni-mav-sitl and `ni-mav run` (separate proce
 loopback ports). It relays both directions and injects hostile datagrams built from the real
 traffic: bit flips, truncation, duplicates, reordered ATTITUDE, MAVLink 1 re-framing, valid-CRC
 ATTITUDE with NaN/inf/huge angles or absurd time_boot_ms from the autopilot's ids, commands for
-other systems, a bogus "signed" flag, random bytes, and another system's ATTITUDE from a third
-port. The service flies the config's step script meanwhile. It checks every command the service
-sends (finite, in range), and reports the service's own counters, whether it survived, and the
+other systems, a bogus "signed" flag, random bytes, another system's ATTITUDE from a third
+port, and real ATTITUDE replayed 0.1-0.25 s late (with --signed: still correctly signed). The
+service flies the config's step script meanwhile. It checks every command the service sends
+(finite, in range), and reports the service's own counters, whether it survived, and the
 tracking error. Exit 1 on a crash or a bad command.
 
 examples:
   ni-mav bench fuzz --datagrams 100000 --rate 2000 --json fuzz.json
   ni-mav bench fuzz --datagrams 10000
+  ni-mav bench fuzz --datagrams 100000 --signed     the same on a signed link
 """
 
 SOAK_HELP = """\
@@ -392,6 +394,9 @@ def _add_fuzz(kinds) -> None:
     p.add_argument("--rate", type=float, default=2000.0, help="hostile datagrams a second "
                    "(default 2000)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--signed", action="store_true", help="sign the link (a key of the seed's) and "
+                   "require signed traffic: the attacker has no key, and replays a real signed "
+                   "packet")
     p.add_argument("--config", metavar="FILE", help="service config (default: installed)")
     p.add_argument("--json", metavar="PATH", help="write the results as JSON")
     p.set_defaults(bench_handler=_run_fuzz)
@@ -405,7 +410,7 @@ def _run_fuzz(args) -> int:
               file=sys.stderr)
         return 2
     config_path, _ = _default_paths(args.config, None)
-    return fuzz.main(config_path, args.datagrams, args.rate, args.seed, args.json)
+    return fuzz.main(config_path, args.datagrams, args.rate, args.seed, args.json, args.signed)
 
 
 # --------------------------------------------------------------------------------------- soak

@@ -34,3 +34,25 @@ def test_ten_thousand_hostile_datagrams_neither_crash_the_service_nor_reach_the_
           f"bad_crc {link['bad_crc']}, foreign {link['foreign']}, dropped {link['dropped']}, "
           f"out_of_order {link['out_of_order']}, time_jumps {link['time_jumps']}; tracking RMS "
           f"{result['tracking']['rms_deg']:.2f} deg")
+
+
+def test_on_a_signed_link_nothing_hostile_gets_past_the_signature_not_even_a_replay(tmp_path):
+    out = tmp_path / "fuzz.json"
+    run = subprocess.run([sys.executable, "-m", "ni_mav", "bench", "fuzz", "--datagrams", "4000",
+                          "--rate", "2000", "--signed", "--json", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    result = json.loads(out.read_text())
+    assert result["signed"] and result["datagrams"] >= 4000 and result["by_kind"]["replay"] > 100
+    assert result["crashes"] == 0 and result["bad_commands"] == {} and result["commands_seen"] > 200
+    link = result["service_counters"]["link"]
+    # Refused at the signature (unsigned, or a signed replay whose timestamp the link has passed),
+    # or unparseable: nothing reached the identity filter, the range checks or the sample clock.
+    assert link["unsigned_rejected"] >= result["by_kind"]["replay"]
+    for counter in ("foreign", "dropped", "out_of_order", "time_jumps"):
+        assert link[counter] == 0, (counter, link)
+    assert result["tracking"]["active_rows"] > 0
+    print(f"measured: signed link, {result['datagrams']} hostile datagrams "
+          f"({result['by_kind']['replay']} signed replays): unsigned_rejected "
+          f"{link['unsigned_rejected']}, bad_crc {link['bad_crc']}; tracking RMS "
+          f"{result['tracking']['rms_deg']:.2f} deg")

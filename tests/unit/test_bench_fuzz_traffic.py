@@ -17,7 +17,7 @@ AUTOPILOT = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 
 def _traffic() -> HostileTraffic:
     traffic = HostileTraffic(seed=1)
-    for k in range(20):
+    for k in range(64):
         traffic.seen(AUTOPILOT.attitude_encode(1000 + 4 * k, 0.01, 0.0, 0.2, 0, 0, 0).pack(AUTOPILOT))
     return traffic
 
@@ -26,6 +26,18 @@ def test_every_kind_is_built_from_real_traffic():
     traffic = _traffic()
     assert all(isinstance(traffic.make(kind), bytes) for kind in KINDS)
     assert HostileTraffic(0).make("bitflip") is None          # nothing seen yet
+
+
+def test_a_replay_is_a_real_sample_at_least_25_samples_old():
+    traffic, codec = _traffic(), MavCodec(1, 191, LinkCounters())
+    ages = set()
+    for _ in range(200):
+        [message] = codec.decode(traffic.make("replay"), whole_packets=True)
+        ages.add((1252 - message.time_boot_ms) // 4)
+    assert min(ages) >= 24 and max(ages) <= 63 and len(ages) > 20
+    short = HostileTraffic(0)
+    short.seen(AUTOPILOT.attitude_encode(1, 0.0, 0.0, 0.0, 0, 0, 0).pack(AUTOPILOT))
+    assert short.make("replay") is None                       # not enough history yet
 
 
 def test_absurd_attitudes_pass_the_crc_and_are_refused_by_the_vehicle_view():
@@ -45,7 +57,7 @@ def test_mavlink1_frames_decode_and_signflag_garbage_does_not():
     codec = MavCodec(1, 191, LinkCounters())
     decoded = codec.decode(attitude_mavlink1(traffic.make("duplicate"), 1, 1, 3),
                            whole_packets=True)
-    assert [m.get_type() for m in decoded] == ["ATTITUDE"] and decoded[0].time_boot_ms == 1076
+    assert [m.get_type() for m in decoded] == ["ATTITUDE"] and decoded[0].time_boot_ms == 1252
     assert codec.decode(traffic.make("signflag"), whole_packets=True) == []
 
 
