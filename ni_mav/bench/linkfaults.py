@@ -8,8 +8,10 @@ companion link, in windows of :data:`FAULT_S` seconds of simulated time, each fo
 :data:`RECOVER_S` clean seconds; the first window is clean, the baseline. Per window, from the
 service's loop CSV and its printed transitions:
 
-* the outcome: kept flying (ACTIVE throughout), or the failsafe's delay after the onset and its
-  reason, and whether (and how soon after the fault ended) the service re-engaged;
+* the outcome: kept flying (ACTIVE throughout), or the failsafe's delay and reason: after the
+  onset (on the SITL's clock, which the attitude's 10 ms latency blurs), or for a stale attitude
+  after the last sample (on the service's clock: what the timeout measures); and whether, and
+  how soon after the fault ended, the service re-engaged;
 * the roll/pitch tracking error while ACTIVE: RMS and max [deg]; the vehicle's largest tilt over
   the window and its recovery, in any state (what a failsafe let it do);
 * the loop's ticks (rows) and the distinct attitude samples they carried (a tick without a new
@@ -39,7 +41,7 @@ import numpy as np
 
 #: Simulated time of the first window's onset [s]: the service is started, configured and
 #: engaged before it.
-FIRST_ONSET_S = 14.0
+FIRST_ONSET_S = 12.0
 #: Seconds of each fault, and of clean flight after it [s]: the re-engagement waits 2 s of clean
 #: link, then the autopilot's OFFBOARD switch, then the step back to the reference settles.
 FAULT_S = 4.0
@@ -203,6 +205,8 @@ def window_results(rows: dict, windows: list[Window], failsafe_reasons: list[str
                   "active_fraction": float(active[during].mean()) if during.any() else 0.0,
                   "failsafes": len(failsafes),
                   "failsafe_after_ms": 1e3 * (t[failsafes[0]] - window.onset) if failsafes else None,
+                  "failsafe_after_last_sample_ms": (_since_last_sample_ms(rows, boot, failsafes[0])
+                                                    if failsafes else None),
                   "failsafe_reason": (failsafe_reasons[list(entered).index(failsafes[0])]
                                       if failsafes and len(failsafe_reasons) == len(entered) else None),
                   "max_tilt_deg": _max_tilt_deg(rows, during | after),
@@ -211,6 +215,14 @@ def window_results(rows: dict, windows: list[Window], failsafe_reasons: list[str
                   "reengaged_after_s": _reengaged_after(t, active, window, after)}
         out.append(result)
     return out
+
+
+def _since_last_sample_ms(rows: dict, boot, index: int) -> float:
+    """On the service's clock: from the tick of the last new attitude sample before row ``index``
+    to that row [ms] (what the stale-attitude timeout measures)."""
+    t = np.asarray(rows["t"], dtype=float)
+    new = np.flatnonzero(np.isfinite(boot[:index]) & (np.diff(boot[:index], prepend=-1.0) != 0.0))
+    return 1e3 * float(t[index] - t[new[-1]]) if new.size else math.nan
 
 
 def _max_tilt_deg(rows: dict, span) -> float:
@@ -267,6 +279,9 @@ def outcome(result: dict) -> str:
     if result["failsafes"] == 0:
         return f"ACTIVE {100 * result['active_fraction']:.0f} % of the window"
     text = f"failsafe after {result['failsafe_after_ms']:.0f} ms"
+    since = result.get("failsafe_after_last_sample_ms")
+    if since is not None and "stale" in (result["failsafe_reason"] or ""):
+        text = f"failsafe {since:.0f} ms after the last sample"
     if result["failsafe_reason"]:
         text += f" ({result['failsafe_reason']})"
     if result["failsafes"] > 1:

@@ -52,11 +52,14 @@ def test_a_failsafe_and_its_reengagement_are_found_in_their_window():
 
     rows = _rows(windows, state)
     assert np.allclose(sitl_time(rows), rows["boot_ms"] / 1000.0)
-    clean, latency = window_results(rows, windows, ["attitude stale"])
+    clean, latency = window_results(rows, windows, ["tilt beyond max_tilt"])
     assert outcome(clean) == "kept flying" and clean["reengaged_after_s"] == 0.0
     assert clean["rms_deg"] == pytest.approx(np.degrees(0.01) / np.sqrt(2))   # over roll and pitch
     assert latency["failsafes"] == 1 and latency["failsafe_after_ms"] == pytest.approx(500, abs=5)
-    assert outcome(latency) == f"failsafe after {latency['failsafe_after_ms']:.0f} ms (attitude stale)"
+    assert outcome(latency) == f"failsafe after {latency['failsafe_after_ms']:.0f} ms (tilt beyond max_tilt)"
+    assert latency["failsafe_after_last_sample_ms"] == pytest.approx(4.0, abs=0.5)   # a sample a row
+    stale = dict(latency, failsafe_reason="ATTITUDE stale", failsafe_after_last_sample_ms=51.7)
+    assert outcome(stale) == "failsafe 52 ms after the last sample (ATTITUDE stale)"
     assert latency["reengaged_after_s"] == pytest.approx(1.0, abs=0.01)
     assert latency["max_deg"] == pytest.approx(np.degrees(0.02))
 
