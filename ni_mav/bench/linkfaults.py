@@ -166,10 +166,19 @@ def _read_rows(log_dir: Path) -> dict:
     """Every CSV part's rows, in order, as arrays (``state`` as strings)."""
     from ni_mav.records import read_loop_csv
 
-    parts = [read_loop_csv(p) for p in sorted(log_dir.glob("*.csv"))]
+    parts = [read_loop_csv(p) for p in sorted(log_dir.glob("*.csv"), key=_part_order)]
     if not parts:
         return {"t": np.array([]), "state": np.array([], dtype=str)}
     return {key: np.concatenate([np.asarray(p[key]) for p in parts]) for key in parts[0]}
+
+
+def _part_order(path: Path) -> tuple[str, int]:
+    """``STEM.csv`` before ``STEM-001.csv`` before ``STEM-002.csv`` (name order puts the parts
+    first: ``-`` sorts before ``.``)."""
+    stem, _, part = path.stem.rpartition("-")
+    if len(part) == 3 and part.isdigit():
+        return stem, int(part)
+    return path.stem, 0
 
 
 def sitl_time(rows: dict) -> np.ndarray:

@@ -14,10 +14,10 @@ skipped time is reported (``late_s`` in the report).
 
 Per link (:class:`Channel`): pymavlink's MAVLink 2 codec (``ni_mav.link.codec.MavCodec``: framing,
 CRC, signing), the link's own stream intervals, counters, and the link faults (loss, latency,
-jitter, duplication, reordering; :mod:`sitl.server.impairment`) on what it sends (``down``) and
-on what it receives (``up``). Incoming messages are handled as they arrive, or when an ``up``
-fault delivers them (:mod:`sitl.server.commands`); replies go back on the link they came on; STATUSTEXT
-events from the autopilot go to every link (PX4 v1.15: only to links on which a ground station's
+jitter, duplication, reordering, a pulled cable; :mod:`sitl.server.impairment`) on what it sends
+(``down``) and on what it receives (``up``). Incoming messages are handled as they arrive, or
+when an ``up`` fault delivers them (:mod:`sitl.server.commands`); replies go back on the link
+they came on; STATUSTEXT events from the autopilot go to every link (PX4 v1.15: only to links on which a ground station's
 HEARTBEAT was heard), and the ArduCopter flavour's HEARTBEAT on a mode change too.
 
 With a signing key every link signs what it sends and refuses unsigned or badly signed traffic;
@@ -205,7 +205,7 @@ class MavlinkServer:
 
     def _physics_step(self) -> None:
         self.sim.step()
-        if self.sim.fault.link_events or any(getattr(c.link, "unplugged", False) for c in self.channels):
+        if self.sim.fault.link_events or self._any_unplugged():
             self._plug_links()
         if self.sim.reboots != self._reboots_seen:
             self._reboots_seen = self.sim.reboots
@@ -239,6 +239,9 @@ class MavlinkServer:
                     built[msg_id] = self.telemetry.build(msg_id)
                 if built[msg_id] is not None:       # e.g. RC_CHANNELS from PX4 without RC
                     self._send(channel, built[msg_id])
+
+    def _any_unplugged(self) -> bool:
+        return any(getattr(channel.link, "unplugged", False) for channel in self.channels)
 
     def _plug_links(self) -> None:
         """The ``unplug`` fault on pty links: take the device away, bring a new one back."""

@@ -46,8 +46,8 @@ import numpy as np
 from ni_mav.errors import ConfigError
 
 KINDS = ("packet_loss", "latency", "jitter", "duplicate", "reorder", "unplug", "attitude_stall",
-         "reboot",
-         "gyro_stuck", "gyro_dead", "torque_step", "torque_impulse", "mass_scale", "inertia_scale", "motor_lag_scale")
+         "reboot", "gyro_stuck", "gyro_dead", "torque_step", "torque_impulse", "mass_scale",
+         "inertia_scale", "motor_lag_scale")
 ONESHOT_KINDS = ("reboot",)
 SCALE_KINDS = ("mass_scale", "inertia_scale", "motor_lag_scale")
 TORQUE_KINDS = ("torque_step", "torque_impulse")
@@ -154,7 +154,8 @@ def _event_problem(event: FaultEvent) -> str | None:
         return "a value > 0 (the scale factor)"
     if kind in TORQUE_KINDS and not _is_vector3(value):
         return "a value of 3 numbers (the body torque, N m)"
-    if kind in ("attitude_stall", "reboot", "gyro_stuck", "gyro_dead", "unplug") and value is not None:
+    if kind in ("attitude_stall", "reboot", "gyro_stuck", "gyro_dead", "unplug") \
+            and value is not None:
         return "no value"
     if kind in ("attitude_stall", "unplug") and event.duration <= 0:
         return "a duration > 0 s"

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from ni_mav.bench.linkfaults import (FAULT_S, FIRST_ONSET_S, RECOVER_S, FAULTS, link_table,
-                                     outcome, passed, plan, sitl_time, window_results)
+from ni_mav.bench.linkfaults import (FAULT_S, FIRST_ONSET_S, RECOVER_S, FAULTS, _part_order,
+                                     link_table, outcome, passed, plan, sitl_time, window_results)
 from sitl.vehicle.faults import FaultSchedule
 
 
@@ -78,3 +80,11 @@ def test_a_service_that_never_came_back_fails_the_bench():
     assert passed(result)
     result["records"]["complete"] = False
     assert not passed(result) and "INCOMPLETE" in link_table(result)
+
+
+def test_record_parts_are_read_in_the_order_they_were_written():
+    names = ["ni-mav-20261222-101500-002.csv", "ni-mav-20261222-101500.csv",
+             "ni-mav-20261222-101500-001.csv"]
+    assert sorted(names, key=lambda n: _part_order(Path(n))) == [
+        "ni-mav-20261222-101500.csv", "ni-mav-20261222-101500-001.csv",
+        "ni-mav-20261222-101500-002.csv"]
