@@ -54,7 +54,10 @@ class LinkImpairment:
         key = (link, direction)
         queued = self._last_due.get(key, -math.inf) - now     # the previous message's delay
         if not fault.link_events:
-            return (max(0.0, queued),)
+            if queued > 0.0:
+                return (queued,)
+            self._last_due.pop(key, None)                      # the queue has drained
+            return (0.0,)
         if fault.unplugged(link) or self._draw(fault.loss_probability(link, direction)):
             return ()
         delay = fault.latency_for(link, direction)
@@ -71,6 +74,11 @@ class LinkImpairment:
             self.duplicated += 1
             return (delay, delay)
         return (delay,)
+
+    @property
+    def idle(self) -> bool:
+        """No message is held in a queue: with no link fault in force, everything goes at once."""
+        return not self._last_due
 
     def _draw(self, probability: float) -> bool:
         return probability > 0.0 and self.rng.random() < probability

@@ -132,6 +132,8 @@ class MavlinkServer:
         self._timing = _Timing()
         self._next_link_status = 0.0
         self._last_loop_tick = -1
+        #: Links the ``unplug`` fault has pulled (checked at every step while non-zero).
+        self._unplugged = 0
 
     # ----------------------------------------------------------------- lifecycle
     async def open(self) -> None:
@@ -205,7 +207,7 @@ class MavlinkServer:
 
     def _physics_step(self) -> None:
         self.sim.step()
-        if self.sim.fault.link_events or self._any_unplugged():
+        if self.sim.fault.link_events or self._unplugged:
             self._plug_links()
         if self.sim.reboots != self._reboots_seen:
             self._reboots_seen = self.sim.reboots
@@ -240,9 +242,6 @@ class MavlinkServer:
                 if built[msg_id] is not None:       # e.g. RC_CHANNELS from PX4 without RC
                     self._send(channel, built[msg_id])
 
-    def _any_unplugged(self) -> bool:
-        return any(getattr(channel.link, "unplugged", False) for channel in self.channels)
-
     def _plug_links(self) -> None:
         """The ``unplug`` fault on pty links: take the device away, bring a new one back."""
         for channel in self.channels:
@@ -252,9 +251,11 @@ class MavlinkServer:
             pulled = self.sim.fault.unplugged(channel.name)
             if pulled and not link.unplugged:
                 link.unplug()
+                self._unplugged += 1
                 self.report(f"{channel.name}: unplugged")
             elif not pulled and link.unplugged:
                 link.replug()
+                self._unplugged -= 1
                 self.report(link.describe() + " (plugged in again)")
 
     def _send_link_node_status(self) -> None:
@@ -314,6 +315,9 @@ class MavlinkServer:
     def _deliver(self, channel: Channel, data: bytes) -> None:
         """Write one encoded message, or lose, delay or duplicate it as the ``down`` faults say
         (the sequence number was spent: the receiver sees the gap, as on a lossy radio)."""
+        if not self.sim.fault.link_events and self.impairment.idle:
+            self._write(channel, data)          # the common case, at every stream message
+            return
         delays = self.impairment.deliveries(self.sim.fault, channel.name, DOWN, time.monotonic())
         if not delays:
             channel.counters.dropped += 1
