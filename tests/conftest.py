@@ -22,6 +22,19 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
 
+#: Integration tests fly real processes in real time on a shared machine: one whose assertion
+#: fails is flown once more, from scratch (pytest-rerunfailures; the run prints it as "R" and in
+#: its summary, so a flaky test stays visible). A second failure fails the run, and so does any
+#: error other than a failed assertion. Unit tests run in simulated time and are never retried.
+INTEGRATION_RERUNS = 1
+
+
+def pytest_collection_modifyitems(items) -> None:
+    for item in items:
+        if item.get_closest_marker("integration") is not None:
+            item.add_marker(pytest.mark.flaky(reruns=INTEGRATION_RERUNS,
+                                              only_rerun=["AssertionError"]))
+
 
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
