@@ -70,6 +70,17 @@ exit status: 0 certified, 1 a condition fails (the message names axis, values an
 """
 
 
+def add_rate_loop_arguments(parser, params_note: str = "") -> None:
+    """``--autopilot`` and ``--autopilot-params``: the rate loop a ``rates``-mode command models
+    (``ni-mav check``, ``ni-mav tune``)."""
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
+                        help="rates mode: that autopilot's default rate loop (default: the "
+                             "config's [link] autopilot, PX4 for auto)")
+    parser.add_argument("--autopilot-params", metavar="FILE",
+                        help="rates mode: the rate loop of a parameter file saved from the "
+                             "vehicle (QGC .params or ArduPilot .parm)" + params_note)
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("check", help="certify a config's gains (exit 0 = certified)",
                                    description=HELP,
@@ -79,12 +90,7 @@ def add_parser(subparsers) -> None:
                         help="print the full report as JSON (complex poles as [re, im] pairs)")
     parser.add_argument("--output-mode", choices=("actuator", "rates"),
                         help="certify this loop instead of the config's [output] mode")
-    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
-                        help="rates mode: whose default rate loop (default: the config's "
-                             "[link] autopilot, PX4 for auto)")
-    parser.add_argument("--autopilot-params", metavar="FILE",
-                        help="rates mode: the rate loop of a parameter file saved from the vehicle "
-                             "(QGC .params or ArduPilot .parm); implies --output-mode rates")
+    add_rate_loop_arguments(parser, "; implies --output-mode rates")
     parser.set_defaults(handler=run)
 
 

@@ -74,6 +74,8 @@ DEG = math.degrees(1.0)
 
 
 def add_parser(subparsers) -> None:
+    from ni_mav.commands.check import add_rate_loop_arguments
+
     parser = subparsers.add_parser("tune", help="optimise the NI gains offline; writes a certified config",
                                    description=HELP,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -99,12 +101,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--output-mode", choices=("actuator", "rates"), default="actuator",
                         help="the loop to tune: the torque loop (default) or the NI law through "
                              "the autopilot's rate loop")
-    parser.add_argument("--autopilot", choices=("px4", "ardupilot"),
-                        help="rates mode: that autopilot's default rate loop (default: the "
-                             "config's [link] autopilot, PX4 for auto)")
-    parser.add_argument("--autopilot-params", metavar="FILE",
-                        help="rates mode: the rate loop of a parameter file saved from the "
-                             "vehicle (QGC .params or ArduPilot .parm)")
+    add_rate_loop_arguments(parser)
     parser.add_argument("--integral", action="store_true",
                         help="also search ki (beyond the paper) and price the error left 2 s "
                              "after a 0.2 N m torque step beyond 0.3 deg")
