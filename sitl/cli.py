@@ -100,6 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="set an autopilot parameter at boot (repeat), as PX4's rcS "
                         "'param set' or an ArduPilot defaults file; e.g. COM_RCL_EXCEPT=4")
+    parser.add_argument("--attitude-source", choices=("estimator", "external"),
+                        help="where ATTITUDE comes from (overrides [sensors] attitude_source): "
+                        "estimator (PX4's attitude_estimator_q on the simulated gyro, "
+                        "accelerometer and magnetometer: a gyro fault reaches the attitude) or "
+                        "external (motion capture / vision, independent of the gyro: the truth "
+                        "late, with [sensors] attitude_* noise)")
     parser.add_argument("--start", choices=("hover", "ground"),
                         help="hover: armed in HOLD at the start altitude (default); "
                         "ground: landed and disarmed")
@@ -150,9 +156,12 @@ def load_config(args):
     faults = config.faults
     if args.fault:
         faults = _with_faults(faults, args.fault)
+    sensors = config.sensors
+    if getattr(args, "attitude_source", None):
+        sensors = dataclasses.replace(sensors, attitude_source=args.attitude_source)
     airframe = config.airframe if not args.airframe else installed_or_file_airframe(args.airframe)
     return dataclasses.replace(config, plant=plant, autopilot=autopilot, faults=faults,
-                               airframe=airframe)
+                               airframe=airframe, sensors=sensors)
 
 
 def installed_or_file_airframe(value: str):

@@ -19,7 +19,9 @@ from ni_mav.tomlreader import Table
 from sitl.vehicle.dynamics import RIGS
 from sitl.vehicle.faults import FaultSchedule
 from sitl.px4.failsafe import PX4_VERSIONS
-from sitl.vehicle.sensors import DEFAULT_GYRO_NOISE, GYRO_FAULTS, SensorConfig
+from sitl.vehicle.estimator import EstimatorConfig
+from sitl.vehicle.sensors import (ATTITUDE_SOURCES, DEFAULT_ACCEL_NOISE, DEFAULT_GYRO_NOISE,
+                                  DEFAULT_MAG_NOISE, GYRO_FAULTS, SensorConfig)
 
 PLANT_KINDS = ("builtin", "jsbsim", "paper")
 STARTS = ("hover", "ground")
@@ -186,25 +188,55 @@ def _parse_plant(table: Table) -> PlantConfig:
 
 
 def _parse_sensors(table: Table) -> SensorConfig:
-    noise = table.vector("attitude_noise_deg", default=0.1, scalar_ok=True, unit="deg")
-    if min(noise) < 0:
-        raise table.error("attitude_noise_deg", list(noise), "non-negative 1-sigma values [deg]")
-    gyro_noise = table.vector("gyro_noise_radps", default=list(DEFAULT_GYRO_NOISE), scalar_ok=True,
-                              unit="rad/s")
-    if min(gyro_noise) < 0:
-        raise table.error("gyro_noise_radps", list(gyro_noise), "non-negative 1-sigma values [rad/s]")
+    noise = _non_negative_vector(table, "attitude_noise_deg", 0.1, "deg")
     sensors = SensorConfig(
+        attitude_source=table.choice("attitude_source", ATTITUDE_SOURCES, "estimator"),
         attitude_noise=tuple(math.radians(v) for v in noise),
         attitude_bias=tuple(math.radians(v) for v in
                             table.vector("attitude_bias_deg", default=[0.0, 0.0, 0.0], unit="deg")),
         attitude_latency=table.number("attitude_latency_ms", 10.0, 0.0, 1000.0, unit="ms") / 1000.0,
-        gyro_noise=gyro_noise,
+        attitude_rate_hz=table.number("attitude_rate_hz", 0.0, 0.0, 10000.0, unit="Hz"),
+        gyro_noise=_non_negative_vector(table, "gyro_noise_radps", list(DEFAULT_GYRO_NOISE), "rad/s"),
         gyro_bias=table.vector("gyro_bias_radps", default=[0.0, 0.0, 0.0], unit="rad/s"),
         gyro_fault=table.choice("gyro_fault", GYRO_FAULTS, "none"),
+        gyro_range=math.radians(table.number("gyro_range_dps", 2000.0, 0.0, 100000.0,
+                                             low_open=True, unit="deg/s")),
+        accel_noise=_non_negative_vector(table, "accel_noise_mps2", list(DEFAULT_ACCEL_NOISE),
+                                         "m/s^2"),
+        accel_vibration=table.number("accel_vibration_mps2", 0.0, 0.0, 1000.0, unit="m/s^2"),
+        mag_noise=_non_negative_vector(table, "mag_noise_gauss", list(DEFAULT_MAG_NOISE), "gauss"),
+        estimator=_parse_estimator(table.table("estimator")),
         seed=table.integer("seed", 0, 0, 2**63 - 1),
     )
     table.finish()
     return sensors
+
+
+def _non_negative_vector(table: Table, key: str, default, unit: str) -> tuple:
+    values = table.vector(key, default=default, scalar_ok=True, unit=unit)
+    if min(values) < 0:
+        raise table.error(key, list(values), f"non-negative 1-sigma values [{unit}]")
+    return tuple(values)
+
+
+def _parse_estimator(table: Table) -> EstimatorConfig:
+    """``[sensors.estimator]``: PX4's attitude_estimator_q parameters (PX4 defaults)."""
+    defaults = EstimatorConfig()
+    declination = defaults.mag_declination
+    if table.raw("mag_declination_deg", "auto") != "auto":
+        declination = math.radians(table.number("mag_declination_deg", None, -180.0, 180.0,
+                                                unit="deg (or \"auto\")"))
+    estimator = EstimatorConfig(
+        w_acc=table.number("att_w_acc", defaults.w_acc, 0.0, 1.0),
+        w_mag=table.number("att_w_mag", defaults.w_mag, 0.0, 1.0),
+        w_gyro_bias=table.number("att_w_gyro_bias", defaults.w_gyro_bias, 0.0, 1.0),
+        bias_max=table.number("att_bias_max", defaults.bias_max, 0.0, 2.0, unit="rad/s"),
+        acc_comp=table.boolean("att_acc_comp", defaults.acc_comp),
+        mag_declination=declination,
+        rate_hz=table.number("rate_hz", defaults.rate_hz, 1.0, 10000.0, unit="Hz"),
+    )
+    table.finish()
+    return estimator
 
 
 def _parse_autopilot(table: Table) -> AutopilotConfig:

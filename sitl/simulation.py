@@ -6,10 +6,14 @@ step ``dt = 1 / physics_rate_hz`` from simulated time ``t = k dt``::
     fault     = faults.state(t)                     (+ one-shot faults such as "reboot")
     every control period (AUTOPILOT_RATE_HZ):
         gyro      = GyroSensor.read(omega, t)       (fault.gyro_fault: none, stuck, dead)
-        estimate  = AttitudeSensor.read(t)          (+ fault.extra_latency)
+        estimate  = attitude.read(t)                (+ fault.extra_latency)
         motors    = autopilot.step(t, state, gyro, estimate)   (PX4 or ArduCopter flavour)
     state     = plant.step(state, PlantInput(motors, fault.torque_disturbance), dt)
-    AttitudeSensor.push(t + dt, true attitude)
+    attitude.push_state(t + dt, state, acceleration)
+
+``attitude`` is the attitude source (:mod:`sitl.vehicle.attitude_source`): by default PX4's
+attitude estimator on the simulated IMU (the IMU sampled at every physics step, the estimator at
+250 Hz; the gyro fault reaches it), or an external system (``attitude_source = "external"``).
 
 The autopilot's loops run at :data:`AUTOPILOT_RATE_HZ` (250 Hz: the IMU rate of PX4's SITL
 set-ups; its cascade is too costly in Python to run at 1 kHz in real time) and the motor
@@ -34,10 +38,13 @@ import time
 
 import numpy as np
 
+from ni_mav.control.angles import quaternion_to_rotation
 from sitl.server.flavour import flavour_for
 from sitl.vehicle.plant import PlantInput
 from sitl.vehicle.plants import plant_from_config
-from sitl.vehicle.sensors import AttitudeSensor, GyroSensor
+from sitl.vehicle.attitude_source import make_attitude_source
+from sitl.vehicle.imu import GRAVITY_NED, MAG_FIELD_NED
+from sitl.vehicle.sensors import GyroSensor
 
 REBOOT = "reboot"
 #: Rate of the emulated autopilot's control loops [Hz].
@@ -70,7 +77,7 @@ class Simulation:
         self.steps = 0
         self.faults = config.faults
         sensors = config.sensors if seed is None else dataclasses.replace(config.sensors, seed=seed)
-        self.attitude_sensor = AttitudeSensor(sensors)
+        self.attitude_sensor = make_attitude_source(sensors, sensors.seed)
         self.gyro_sensor = GyroSensor(sensors)
         self._model_scales = None
         self.flavour = flavour_for(config.autopilot.flavour)
@@ -111,6 +118,18 @@ class Simulation:
         return self._gyro[1]
 
     @property
+    def imu(self) -> tuple:
+        """The raw IMU ``(gyro [rad/s], accel [m/s^2], mag [gauss])`` for ``HIGHRES_IMU``: the
+        estimator's last sample, or (external attitude source) the gyro model, the true specific
+        force and the field, noise-free."""
+        raw = getattr(self.attitude_sensor, "raw_imu", None)
+        if raw is not None:
+            return raw
+        rotation_t = quaternion_to_rotation(self.state.quaternion).T
+        return (self.gyro, rotation_t @ (self.acceleration - GRAVITY_NED),
+                rotation_t @ MAG_FIELD_NED)
+
+    @property
     def attitude_estimate(self) -> np.ndarray:
         """The estimator model's (roll, pitch, yaw) [rad] at the current step."""
         return self.attitude_sensor.read(self.time)
@@ -131,6 +150,7 @@ class Simulation:
                 self.reboot(down_time=event.duration)
         self._apply_model_scales(fault)
         self.gyro_sensor.set_fault(fault.gyro_fault)
+        self.attitude_sensor.set_gyro_fault(fault.gyro_fault)
         self.attitude_sensor.set_extra_latency(fault.extra_latency)
         if self.steps % self.control_every == 0:
             self.autopilot.step(t, self.state, self.gyro, self.attitude_estimate)
@@ -140,7 +160,7 @@ class Simulation:
         self.state = self.plant.step(before, command, self.dt)
         self.acceleration = (self.state.velocity - before.velocity) / self.dt
         self.steps += 1
-        self.attitude_sensor.push_quaternion(self.time, self.state.quaternion)
+        self.attitude_sensor.push_state(self.time, self.state, self.acceleration)
         return fired
 
     def _apply_model_scales(self, fault) -> None:

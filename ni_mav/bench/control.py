@@ -33,6 +33,13 @@ flown with the SITL config's sensor model, and one-factor sweeps around the roll
 noise 0.1 / 0.5 deg, latency 10 / 20 / 40 ms, loop rate 100 / 250 / 500 Hz, inertia x0.5 / x2,
 motor lag x2, and the gyro: PX4 SIH noise, a 5 deg/s bias, a dead gyro (reads 0). Sweep points
 that equal another case exactly are run once and reported under both names.
+
+The attitude every controller reads comes from an external source (``attitude_source =
+"external"``: the truth late by ``attitude_latency``, with ``attitude_noise``; 0.1 deg and 10 ms
+by default), whatever the SITL config says, so that the laws are compared on one measurement and
+the gyro cases show what a gyro fault does to each *controller*. With ``--attitude-source
+estimator`` the attitude comes from the autopilot's estimator on the same gyro instead; what that
+does to every case is ``ni-mav bench sensors`` (:mod:`ni_mav.bench.sensors`).
 """
 
 from __future__ import annotations
@@ -196,6 +203,9 @@ class BenchSettings:
     px4_params_path : str
         The PX4 parameter file ``px4-tuned`` flies (``""``: the installed
         ``px4-f450-tuned.params``).
+    attitude_source : {"external", "estimator"}
+        Where every controller's attitude comes from (replaces the SITL config's); a case's own
+        sensor overrides still apply on top.
     """
 
     config_path: str
@@ -205,6 +215,13 @@ class BenchSettings:
     rates_config_path: str = ""
     ardupilot_config_path: str = ""
     px4_params_path: str = ""
+    attitude_source: str = "external"
+
+    def sensors(self, sitl_sensors):
+        """The base sensor model of every run: the SITL config's, from this attitude source."""
+        from dataclasses import replace
+
+        return replace(sitl_sensors, attitude_source=self.attitude_source)
 
     def config_for(self, controller: str) -> str:
         """The service config whose gains ``controller`` flies."""
@@ -304,7 +321,7 @@ def run_job(job: Job) -> dict:
     plant = build_plant(job.settings.plant, config.airframe, sitl_config.plant, scenario)
     try:
         trace = run_closed_loop(controller, plant, config.airframe, scenario,
-                                sensors=sitl_config.sensors, rate_hz=rate_hz,
+                                sensors=job.settings.sensors(sitl_config.sensors), rate_hz=rate_hz,
                                 physics_rate_hz=physics_rate, thrust=_thrust(config),
                                 seed=job.settings.seed)
     finally:
@@ -341,14 +358,15 @@ GYRO_FREE = ("ni", "lead-pd", "lizarralde-wen")
 def physics_key(controller: str, case: BenchScenario, sensors, default_rate_hz: float) -> tuple:
     """What determines a run's outcome: equal keys fly identical physics.
 
-    For a controller that never reads a gyro the gyro settings are left out (the harness draws
-    gyro noise from its own random stream, so the attitude noise is the same either way).
+    For a controller that never reads a gyro, on an external attitude source, the gyro settings
+    are left out (the harness draws gyro noise from its own random stream, so the attitude noise
+    is the same either way). From the estimator they count: the attitude integrates the gyro.
     """
     from dataclasses import replace
 
     s = case.scenario
     effective = s.apply_sensors(sensors)
-    if controller in GYRO_FREE:
+    if controller in GYRO_FREE and effective.attitude_source == "external":
         effective = replace(effective, gyro_noise=0.0, gyro_bias=(0.0, 0.0, 0.0), gyro_fault="none")
     return (controller, s.reference, s.duration, s.axis, s.kind, s.event_time, s.initial_euler,
             s.faults, s.plant_overrides, float(s.rate_hz or default_rate_hz), effective,
@@ -361,7 +379,8 @@ def plan_jobs(controllers, cases, settings: BenchSettings, keep_curves: bool = F
     jobs: dict[tuple, Job] = {}
     for case in cases:
         for controller in controllers:
-            key = physics_key(controller, case, sitl_config.sensors, config.loop.rate_hz)
+            key = physics_key(controller, case, settings.sensors(sitl_config.sensors),
+                              config.loop.rate_hz)
             if key in jobs:
                 first = jobs[key]
                 jobs[key] = Job(first.controller, first.case, settings,

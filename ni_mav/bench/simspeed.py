@@ -17,6 +17,8 @@ its hover motor command held (the cost of a step does not depend on what it is a
 
 from __future__ import annotations
 
+import dataclasses
+
 import cProfile
 import io
 import math
@@ -88,7 +90,8 @@ def time_closed_loop(seconds: float) -> dict:
     sitl_config = load_sitl_config(default_sitl_config_path())
     law = NIAttitudeController.from_config(config.controller, config.loop.rate_hz)
     scenario = get_scenario("roll-step").with_(duration=max(seconds, 0.3))
-    trace = run_closed_loop(law, "builtin", config.airframe, scenario, sensors=sitl_config.sensors,
+    sensors = dataclasses.replace(sitl_config.sensors, attitude_source="external")
+    trace = run_closed_loop(law, "builtin", config.airframe, scenario, sensors=sensors,
                             physics_rate_hz=1.0 / PHYSICS_DT)
     simulated = float(trace.t[-1] + 1.0 / trace.rate_hz)
     steps = int(round(simulated * trace.physics_rate_hz))

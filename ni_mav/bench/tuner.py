@@ -542,8 +542,11 @@ def fly(make_controller, axis: int, problem: TuneProblem, variant: dict, hold: b
     controller = make_controller(config, plant_model, sitl_config.plant.physics_rate_hz)
     plant = build_plant(problem.plant, config.airframe, sitl_config.plant, scenario)
     try:
+        # The external attitude model (latency + noise) is what the tuner's linear model
+        # describes; the estimator's own dynamics are for bench sensors to show.
         trace = run_closed_loop(controller, plant, config.airframe, scenario,
-                                sensors=sitl_config.sensors, rate_hz=config.loop.rate_hz,
+                                sensors=replace(sitl_config.sensors, attitude_source="external"),
+                                rate_hz=config.loop.rate_hz,
                                 physics_rate_hz=sitl_config.plant.physics_rate_hz,
                                 seed=problem.seed)
     finally:

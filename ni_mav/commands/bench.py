@@ -197,6 +197,10 @@ def _add_control(kinds) -> None:
     p.add_argument("--plots", metavar="DIR", help="write one PNG per case, controllers overlaid")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=int, help="sensor-noise seed (default: the SITL config's)")
+    p.add_argument("--attitude-source", choices=("external", "estimator"), default="external",
+                   help="every controller's attitude: external (default: the truth late, with "
+                   "the SITL config's attitude noise and latency; one measurement for all laws) "
+                   "or estimator (PX4's attitude_estimator_q on the same gyro; see bench sensors)")
     p.set_defaults(bench_handler=_run_control)
 
 
@@ -293,7 +297,8 @@ def _run_control(args) -> int:
     settings = control.BenchSettings(config_path, sitl_path, args.plant, seed,
                                      rates_config_path=str(args.rates_config or ""),
                                      ardupilot_config_path=str(args.ardupilot_config or ""),
-                                     px4_params_path=str(args.px4_params or ""))
+                                     px4_params_path=str(args.px4_params or ""),
+                                     attitude_source=args.attitude_source)
     bar = ProgressBar(control.job_count(controllers, cases, settings), "bench control")
     result = control.run_control_bench(settings, controllers, cases, workers=args.workers,
                                        keep_curves=bool(args.plots),
@@ -315,9 +320,14 @@ def _control_meta(config, sitl_config, settings, result) -> dict:
     from ni_mav.analysis.certificate import certify
     from ni_mav.bench.control import plan_jobs
 
-    s = sitl_config.sensors
-    sensors = (f"attitude noise {math.degrees(s.attitude_noise[0]):g} deg, latency "
-               f"{1000 * s.attitude_latency:g} ms, gyro noise {list(s.gyro_noise)} rad/s")
+    s = settings.sensors(sitl_config.sensors)
+    if s.attitude_source == "external":
+        sensors = (f"attitude from an external source: noise {math.degrees(s.attitude_noise[0]):g} "
+                   f"deg, latency {1000 * s.attitude_latency:g} ms; gyro noise "
+                   f"{list(s.gyro_noise)} rad/s")
+    else:
+        sensors = (f"attitude from PX4's attitude_estimator_q on the IMU: gyro noise "
+                   f"{list(s.gyro_noise)} rad/s, accelerometer {list(s.accel_noise)} m/s^2")
     return {"config": settings.config_path, "sitl_config": settings.sitl_config_path,
             "plant": settings.plant, "seed": settings.seed, "sensors": sensors,
             "certified": certify(config).certified, "rate_hz": config.loop.rate_hz,

@@ -72,6 +72,14 @@ def add_parser(subparsers) -> None:
                              "(default: the installed sitl-f450.toml)")
     parser.add_argument("--seed", type=int,
                         help="sensor-noise seed (default: the SITL config's [sensors] seed)")
+    parser.add_argument("--attitude-source", choices=("estimator", "external"),
+                        help="where the law's attitude comes from (default: the SITL config's, "
+                        "normally estimator: PX4's attitude_estimator_q on the simulated IMU, as "
+                        "ni-mav-sitl; external: motion capture / vision, independent of the gyro)")
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                        help="add a fault as ni-mav-sitl --fault spells it, e.g. gyro_dead@3 "
+                        "(the gyro dies 3 s in), gyro_stuck@2+1, torque_step@2=0.2,0,0; "
+                        "link faults and reboots need the MAVLink SITL and are ignored")
     parser.set_defaults(handler=run)
 
 
@@ -105,7 +113,7 @@ def _simulate(args, scenario) -> int:
     from sitl.harness.harness import run_closed_loop
 
     config = load_config(args.config)
-    sitl_config = _load_sitl_config(args.sitl_config)
+    sitl_config = _load_sitl_config(args.sitl_config, args.attitude_source, args.fault)
     plant_settings = sitl_config.plant
     kind = args.plant or plant_settings.kind
     plant = _make_plant(kind, config.airframe, plant_settings, scenario, args.rig)
@@ -114,7 +122,8 @@ def _simulate(args, scenario) -> int:
     print(f"ni-mav sim: {scenario.name} ({scenario.description})\n"
           f"  {kind} plant, {args.rig or plant_settings.rig} rig, NI law at {rate_hz:g} Hz "
           f"({config.output.mode if config.output.mode == 'rates' else 'actuator'} path), "
-          f"physics {plant_settings.physics_rate_hz:g} Hz, config {config.source}")
+          f"physics {plant_settings.physics_rate_hz:g} Hz, config {config.source}\n"
+          f"  attitude from the {_attitude_source_text(sitl_config.sensors)}")
     if len(sitl_config.faults):
         print(f"  + {len(sitl_config.faults)} fault event(s) from {sitl_config.source} "
               "(link faults and reboots need the MAVLink SITL and are ignored offline)")
@@ -133,10 +142,29 @@ def _simulate(args, scenario) -> int:
     return 1 if diverged else 0
 
 
-def _load_sitl_config(path):
-    from sitl.config import default_sitl_config_path, load_sitl_config
+def _load_sitl_config(path, attitude_source=None, faults=()):
+    import dataclasses
 
-    return load_sitl_config(default_sitl_config_path() if path is None else path)
+    from sitl.config import default_sitl_config_path, load_sitl_config
+    from sitl.vehicle.faults import FaultSchedule
+
+    config = load_sitl_config(default_sitl_config_path() if path is None else path)
+    if attitude_source:
+        config = dataclasses.replace(config, sensors=dataclasses.replace(
+            config.sensors, attitude_source=attitude_source))
+    if faults:
+        config = dataclasses.replace(config,
+                                     faults=config.faults.merged(FaultSchedule.from_strings(faults)))
+    return config
+
+
+def _attitude_source_text(sensors) -> str:
+    if sensors.attitude_source == "estimator":
+        return (f"estimator (PX4 attitude_estimator_q at {sensors.estimator.rate_hz:g} Hz on the "
+                "simulated gyro, accelerometer and magnetometer)")
+    rate = f"{sensors.attitude_rate_hz:g} Hz" if sensors.attitude_rate_hz else "continuous"
+    return (f"external source ({math.degrees(max(sensors.attitude_noise)):.3g} deg noise, "
+            f"{sensors.attitude_latency * 1000:g} ms latency, {rate})")
 
 
 def _make_plant(kind, airframe, settings, scenario, rig):

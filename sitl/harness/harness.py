@@ -4,15 +4,18 @@ The same law and the same plant as the MAVLink SITL, stepped as fast as Python a
 benchmarks, tuning and Monte Carlo work. One controller sample ``k`` (period ``T = 1/rate_hz``)::
 
     t_k = k T
-    estimate  = AttitudeSensor.read(t_k)       noise, bias, latency (+ fault extra latency);
-                                               a stalled stream repeats the last estimate
+    estimate  = attitude.read(t_k)             the attitude source (sitl.vehicle.attitude_source):
+                                               PX4's estimator on the simulated IMU, or an
+                                               external one (noise, bias, latency); + fault extra
+                                               latency; a stalled stream repeats the last estimate
     torque_k  = controller.update(estimate, reference(t_k))          NI law: never a gyro
               | controller.update(estimate, reference(t_k), gyro)    baselines with uses_gyro
     controls  = clip(C^-1 torque, -1, 1), thrust = m g / (cos roll cos pitch)   (C: the mixer's
                                                control effectiveness, Airframe)
     applied   = controls of sample k - compute_delay_samples        (the service's compute delay)
     motors    = airframe.allocate_normalised(applied)                held (ZOH) over [t_k, t_k+1)
-    plant.step(...) n_sub times with dt = T / n_sub, fault torque disturbance added
+    plant.step(...) n_sub times with dt = T / n_sub, fault torque disturbance added;
+                                               attitude.push_state(...) after each (the IMU)
 
 Faults (:mod:`sitl.vehicle.faults`) that have a meaning without a link act as in the SITL: torque
 disturbances (evaluated at every physics step), estimator latency, attitude stalls (the
@@ -46,7 +49,8 @@ from ni_mav.control.angles import wrap_pi
 from sitl.vehicle.faults import FaultSchedule
 from sitl.vehicle.plant import PlantInput, VehicleState
 from sitl.harness.scenarios import AXES, Scenario
-from sitl.vehicle.sensors import AttitudeSensor, GyroSensor, SensorConfig
+from sitl.vehicle.attitude_source import make_attitude_source
+from sitl.vehicle.sensors import GyroSensor, SensorConfig
 
 #: Tilt beyond which a run counts as diverged and stops [rad].
 DIVERGENCE_TILT = math.radians(80.0)
@@ -513,7 +517,7 @@ class _ClosedLoop:
         seed = sensor_config.seed if seed is None else int(seed)
         # Separate noise streams: the attitude noise is the same whether or not a gyro is read,
         # so a gyro baseline and the NI law see identical attitude estimates for one seed.
-        self.attitude_sensor = AttitudeSensor(sensor_config, np.random.default_rng([seed, 1]))
+        self.attitude_sensor = make_attitude_source(sensor_config, seed)
         self.gyro_sensor = GyroSensor(sensor_config, np.random.default_rng([seed, 2]))
         self.is_rates = getattr(controller, "output", "torque") == "rates"
         self.inner_every = self._inner_loop_divider() if self.is_rates else 0
@@ -591,6 +595,7 @@ class _ClosedLoop:
             return self.estimate
         if fault is not None:
             self.attitude_sensor.set_extra_latency(fault.extra_latency)
+            self.attitude_sensor.set_gyro_fault(self._gyro_fault(fault))
         self.estimate = self.attitude_sensor.read(t)
         return self.estimate
 
@@ -601,10 +606,13 @@ class _ClosedLoop:
         return np.asarray(self.controller.update(estimate, reference), dtype=float)
 
     def _read_gyro(self, state, t, fault) -> np.ndarray:
-        if fault is not None:       # a scheduled gyro fault, else the sensor config's own
-            scheduled = fault.gyro_fault
-            self.gyro_sensor.set_fault(scheduled if scheduled != "none" else self.gyro_fault)
+        if fault is not None:
+            self.gyro_sensor.set_fault(self._gyro_fault(fault))
         return self.gyro_sensor.read(state.angular_velocity, t)
+
+    def _gyro_fault(self, fault) -> str:
+        """A scheduled gyro fault, else the sensor config's own."""
+        return fault.gyro_fault if fault.gyro_fault != "none" else self.gyro_fault
 
     def _apply_model_scales(self, fault) -> None:
         """Scheduled model-mismatch faults (``inertia_scale``...) on top of the plant's own."""
@@ -640,8 +648,10 @@ class _ClosedLoop:
                 motors = self._rate_loop(state, t_sub, k if sub == 0 else None, out)
             disturbance = self._physics_disturbance(t_sub)
             command = PlantInput(motors=motors, torque_disturbance=disturbance)
-            state = self.plant.step(state, command, self.dt)
-            self.attitude_sensor.push_quaternion(state.time, state.quaternion)
+            before = state
+            state = self.plant.step(before, command, self.dt)
+            self.attitude_sensor.push_state(state.time, state,
+                                            (state.velocity - before.velocity) / self.dt)
         return state
 
     def _rate_loop(self, state, t, k, out) -> np.ndarray:

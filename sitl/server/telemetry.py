@@ -6,8 +6,8 @@ pymavlink message object (packed later, once per link). What each message carrie
 * ``ATTITUDE`` / ``ATTITUDE_QUATERNION``: angles from the attitude-estimator model
   (:class:`sitl.vehicle.sensors.AttitudeSensor`), rates from the gyro model
   (:class:`sitl.vehicle.sensors.GyroSensor`).
-* ``HIGHRES_IMU``: gyro model; accelerometer = true specific force in body axes; magnetometer =
-  a fixed Earth field rotated into the body; barometer from the ISA at the true altitude.
+* ``HIGHRES_IMU``: the raw IMU the estimator reads (:attr:`Simulation.imu`: gyro, accelerometer
+  and magnetometer with their noise and faults); barometer from the ISA at the true altitude.
 * ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``VFR_HUD``: true position and velocity
   (no position estimator), the global position by a flat-Earth map around :data:`HOME`.
 * ``ATTITUDE_TARGET``, ``SERVO_OUTPUT_RAW``, ``ACTUATOR_OUTPUT_STATUS``: the autopilot's reference
@@ -33,16 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ni_mav.control.angles import euler_to_quaternion, quaternion_to_rotation
+from ni_mav.control.angles import euler_to_quaternion
 from ni_mav.modes import Px4MainMode, px4_decode
 from sitl.shared.rc import rc_channels_message
 
 #: Home position: PX4 SITL's default (Zurich), latitude/longitude [deg] and altitude AMSL [m].
 HOME = (47.397742, 8.545594, 488.0)
 EARTH_RADIUS = 6_378_137.0
-#: Earth magnetic field at home in NED [gauss] (about Zurich's).
-MAG_FIELD_NED = np.array([0.216, 0.008, 0.420])
-GRAVITY_NED = np.array([0.0, 0.0, 9.80665])
 #: PX4 v1.13.3, FIRMWARE_VERSION_TYPE_OFFICIAL (major << 24 | minor << 16 | patch << 8 | type).
 FLIGHT_SW_VERSION = (1 << 24) | (13 << 16) | (3 << 8) | 255
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -171,12 +168,9 @@ class Telemetry:
                                                            [0.0] * 4)
 
     def highres_imu(self):
-        state = self.sim.state
-        rotation = quaternion_to_rotation(state.quaternion)
-        accel = rotation.T @ (self.sim.acceleration - GRAVITY_NED)
-        mag = rotation.T @ MAG_FIELD_NED
-        altitude = HOME[2] + state.altitude
-        p, q, r = self.sim.gyro
+        gyro, accel, mag = self.sim.imu
+        altitude = HOME[2] + self.sim.state.altitude
+        p, q, r = gyro
         return mavlink.MAVLink_highres_imu_message(
             self._boot_us, *accel, p, q, r, *mag, isa_pressure_hpa(altitude), 0.0, altitude,
             25.0, 0x1FFF, 0)

@@ -1,17 +1,21 @@
-"""Sensor models of the SITL: an estimator-like attitude output and a rate gyro with faults.
+"""Sensor models of the SITL: the sensor settings, an external attitude, a rate gyro with faults.
 
-The attitude the emulated autopilot reports in ``ATTITUDE`` is what an estimator (PX4's EKF2)
-would output: the true attitude some milliseconds late, with a small bias and noise, never the
-truth itself. The gyro is a separate sensor (baselines may use it; the NI law never does).
+:class:`SensorConfig` holds every sensor setting. Where ``ATTITUDE`` comes from is its
+``attitude_source`` (:mod:`sitl.vehicle.attitude_source`): the autopilot's estimator on the
+simulated IMU (default), or :class:`AttitudeSensor`, an external system independent of the gyro
+(motion capture, vision): the truth late, with noise and bias. :class:`GyroSensor` is the rate
+gyro (the autopilot's rate loop and baselines read it; the NI law never does).
 
 Defaults (:class:`SensorConfig`)
 --------------------------------
-* Attitude noise 0.1 deg (1 sigma per axis), bias 0, latency 10 ms: the order of an EKF2
-  attitude on a quiet multirotor and of its output-predictor delay.
 * Gyro noise ``(0.14, 0.07, 0.03)`` rad/s (1 sigma, x/y/z): PX4 SIH's armed gyro noise
   (``sih.cpp``, ``reconstruct_sensors_signals``: ``noiseGauss3f(0.14f, 0.07f, 0.03f)`` while
   thrust is non-zero, from Bulka & Nahon, ICRA 2018; 0.01 rad/s on each axis when disarmed).
-  Gyro bias 0.
+  Gyro bias 0, range +-2000 deg/s.
+* Accelerometer noise ``(0.5, 1.7, 1.4)`` m/s^2 and magnetometer noise ``(0.02, 0.02, 0.03)``
+  gauss: SIH's too. No vibration beyond that noise.
+* External attitude (``attitude_source = "external"``): noise 0.1 deg (1 sigma per axis),
+  bias 0, latency 10 ms, continuous. A motion-capture system is about 0.05 deg, 15 ms, 120 Hz.
 """
 
 from __future__ import annotations
@@ -23,12 +27,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ni_mav.control.angles import euler_to_quaternion, quaternion_to_euler, wrap_pi
+from sitl.vehicle.estimator import EstimatorConfig
 
 GYRO_FAULTS = ("none", "stuck", "dead")
+ATTITUDE_SOURCES = ("estimator", "external")
 
 DEFAULT_ATTITUDE_NOISE = math.radians(0.1)       #: rad, 1 sigma
 DEFAULT_ATTITUDE_LATENCY = 0.010                 #: s
 DEFAULT_GYRO_NOISE = (0.14, 0.07, 0.03)          #: rad/s, 1 sigma; PX4 SIH (armed)
+DEFAULT_ACCEL_NOISE = (0.5, 1.7, 1.4)            #: m/s^2, 1 sigma; PX4 SIH (armed)
+DEFAULT_MAG_NOISE = (0.02, 0.02, 0.03)           #: gauss, 1 sigma; PX4 SIH
+DEFAULT_GYRO_RANGE = math.radians(2000.0)        #: rad/s, full scale
 
 
 def _triple(value, name: str, non_negative: bool) -> tuple[float, float, float]:
@@ -47,45 +56,79 @@ class SensorConfig:
 
     Attributes
     ----------
+    attitude_source : {"estimator", "external"}
+        Where ``ATTITUDE`` comes from (:mod:`sitl.vehicle.attitude_source`).
     attitude_noise : float or 3 floats
-        1-sigma Gaussian noise on (roll, pitch, yaw) [rad] (a scalar is used on every axis).
+        External source: 1-sigma Gaussian noise on (roll, pitch, yaw) [rad] (a scalar is used
+        on every axis).
     attitude_bias : 3 floats
-        Constant error of the estimate [rad].
+        External source: constant error of the estimate [rad].
     attitude_latency : float
-        Delay of the estimate behind the truth [s].
+        External source: delay of the estimate behind the truth [s].
+    attitude_rate_hz : float
+        External source: sample rate [Hz]; 0 is continuous (a new sample at every read).
     gyro_noise : float or 3 floats
         1-sigma Gaussian rate noise [rad/s].
     gyro_bias : 3 floats
         Constant rate bias [rad/s].
     gyro_fault : {"none", "stuck", "dead"}
         Gyro fault present from the start.
+    gyro_range : float
+        Full-scale range [rad/s]: readings saturate there.
+    accel_noise : float or 3 floats
+        1-sigma accelerometer noise [m/s^2] (the estimator's IMU).
+    accel_vibration : float
+        Amplitude of a rotor-frequency sinusoid on each accelerometer axis [m/s^2].
+    mag_noise : float or 3 floats
+        1-sigma magnetometer noise [gauss].
+    estimator : EstimatorConfig
+        The estimator's gains and rate (PX4 ``ATT_*`` defaults).
     seed : int
         Seed of the noise generator (runs are reproducible).
     """
 
+    attitude_source: str = "estimator"
     attitude_noise: tuple[float, float, float] = (DEFAULT_ATTITUDE_NOISE,) * 3
     attitude_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     attitude_latency: float = DEFAULT_ATTITUDE_LATENCY
+    attitude_rate_hz: float = 0.0
     gyro_noise: tuple[float, float, float] = DEFAULT_GYRO_NOISE
     gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gyro_fault: str = "none"
+    gyro_range: float = DEFAULT_GYRO_RANGE
+    accel_noise: tuple[float, float, float] = DEFAULT_ACCEL_NOISE
+    accel_vibration: float = 0.0
+    mag_noise: tuple[float, float, float] = DEFAULT_MAG_NOISE
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
         for name, non_negative in (("attitude_noise", True), ("attitude_bias", False),
-                                   ("gyro_noise", True), ("gyro_bias", False)):
+                                   ("gyro_noise", True), ("gyro_bias", False),
+                                   ("accel_noise", True), ("mag_noise", True)):
             object.__setattr__(self, name, _triple(getattr(self, name), name, non_negative))
-        if not (math.isfinite(self.attitude_latency) and self.attitude_latency >= 0):
-            raise ValueError(f"attitude_latency must be >= 0 s, not {self.attitude_latency!r}")
+        if self.attitude_source not in ATTITUDE_SOURCES:
+            raise ValueError(f"attitude_source must be one of {ATTITUDE_SOURCES}, "
+                             f"not {self.attitude_source!r}")
+        for name in ("attitude_latency", "attitude_rate_hz", "accel_vibration"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, not {value!r}")
+        if not (math.isfinite(self.gyro_range) and self.gyro_range > 0):
+            raise ValueError(f"gyro_range must be > 0 rad/s, not {self.gyro_range!r}")
         if self.gyro_fault not in GYRO_FAULTS:
             raise ValueError(f"gyro_fault must be one of {GYRO_FAULTS}, not {self.gyro_fault!r}")
+        if not isinstance(self.estimator, EstimatorConfig):
+            raise ValueError(f"estimator must be an EstimatorConfig, not {self.estimator!r}")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"seed must be an integer, not {self.seed!r}")
 
     @classmethod
     def ideal(cls, seed: int = 0) -> "SensorConfig":
-        """Perfect sensors: no noise, bias, latency or fault (for tests and analysis)."""
-        return cls(attitude_noise=0.0, attitude_latency=0.0, gyro_noise=0.0, seed=seed)
+        """Perfect sensors: the true attitude (an external source with no noise, bias or
+        latency), a perfect gyro, no fault (for tests and analysis)."""
+        return cls(attitude_source="external", attitude_noise=0.0, attitude_latency=0.0,
+                   gyro_noise=0.0, accel_noise=0.0, mag_noise=0.0, seed=seed)
 
 
 def _rng(config: SensorConfig, rng, salt: int) -> np.random.Generator:
@@ -109,7 +152,7 @@ def _slerp(a: np.ndarray, b: np.ndarray, fraction: float) -> np.ndarray:
 
 @dataclass
 class AttitudeSensor:
-    """Estimator-like attitude: the truth delayed by the latency, plus bias and noise.
+    """External attitude: the truth delayed by the latency, plus bias and noise.
 
     Feed it the true attitude with :meth:`push` (every physics step, or at least faster than it
     is read); :meth:`read` returns the estimate at a time. The delayed truth is interpolated
@@ -150,6 +193,13 @@ class AttitudeSensor:
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"extra latency must be >= 0 s, not {seconds!r}")
         self.extra_latency = float(seconds)
+
+    def push_state(self, time: float, state, acceleration_ned=None) -> None:
+        """Record one physics step's true state (the attitude-source interface)."""
+        self.push_quaternion(time, state.quaternion)
+
+    def set_gyro_fault(self, kind: str) -> None:
+        """An external source does not use the gyro: nothing changes."""
 
     def push(self, time: float, true_euler) -> None:
         """Record the true attitude (roll, pitch, yaw) [rad] at ``time`` [s] (non-decreasing)."""
@@ -194,6 +244,9 @@ class AttitudeSensor:
         """
         if extra_latency is not None:
             self.set_extra_latency(extra_latency)
+        rate = self.config.attitude_rate_hz
+        if rate > 0.0:              # sample and hold at the source's rate
+            time = math.floor(float(time) * rate + 1e-9) / rate
         key = (float(time), self.extra_latency)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1].copy()
@@ -212,7 +265,7 @@ class AttitudeSensor:
 
 @dataclass
 class GyroSensor:
-    """Rate gyro with Gaussian noise, constant bias and run-time faults.
+    """Rate gyro with Gaussian noise, constant bias, saturation at its range and run-time faults.
 
     Faults: ``"stuck"`` holds the last output before the fault onset (the first reading after
     the onset if there was none); ``"dead"`` returns zeros, like a dead IMU reporting 0.
@@ -259,6 +312,7 @@ class GyroSensor:
         if self.fault == "stuck" and self._stuck is not None:
             return self._stuck.copy()
         rates = np.asarray(true_rates, dtype=float) + self._bias + self._noise * self.rng.standard_normal(3)
+        rates = np.clip(rates, -self.config.gyro_range, self.config.gyro_range)
         if self.fault == "stuck":
             self._stuck = rates.copy()
         self._last = rates

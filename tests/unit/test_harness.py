@@ -127,7 +127,7 @@ def test_motor_commands_change_only_at_sample_instants(config, airframe):
 
 def test_the_controller_sees_the_estimate_and_the_latency(config, airframe):
     controller = ScriptedController()
-    sensors = SensorConfig(attitude_noise=0.0, attitude_latency=0.020)
+    sensors = SensorConfig(attitude_source="external", attitude_noise=0.0, attitude_latency=0.020)
     scenario = get_scenario("roll-step").with_(duration=1.0)
     trace = run_closed_loop(controller, "builtin", airframe, scenario, sensors=sensors)
     lag = round(0.020 * RATE_HZ)

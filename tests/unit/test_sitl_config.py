@@ -13,6 +13,7 @@ from ni_mav.errors import ConfigError
 from sitl.config import (AutopilotConfig, PlantConfig, SitlConfig, default_sitl_config_path,
                          load_sitl_config)
 from sitl.vehicle.plants import make_plant, plant_from_config
+from sitl.vehicle.estimator import EstimatorConfig
 from sitl.vehicle.sensors import SensorConfig
 
 
@@ -34,7 +35,9 @@ def test_shipped_file_spells_out_the_defaults():
     assert len(config.faults) == 0
     keys = [line.split("=")[0].strip() for line in path.read_text().splitlines()
             if "=" in line and not line.lstrip().startswith("#")]
-    expected = 1 + len(fields(PlantConfig)) + len(fields(SensorConfig)) + len(fields(AutopilotConfig))
+    # [sensors] estimator is the [sensors.estimator] table, with one key per EstimatorConfig field
+    expected = (1 + len(fields(PlantConfig)) + len(fields(SensorConfig)) - 1
+                + len(fields(EstimatorConfig)) + len(fields(AutopilotConfig)))
     assert len(keys) == len(set(keys)) == expected      # every key of every section, once
 
 
@@ -147,3 +150,27 @@ def test_make_plant_rejects_unknown_kinds_and_options():
         make_plant("gazebo", airframe)
     with pytest.raises(ValueError, match="rotor_reaction"):
         make_plant("paper", airframe, rotor_reaction=False)
+
+
+def test_sensors_estimator_and_attitude_source_keys(tmp_path):
+    path = write(tmp_path, '[sensors]\nattitude_source = "external"\nattitude_rate_hz = 120.0\n'
+                 'accel_vibration_mps2 = 15.0\n[sensors.estimator]\natt_w_acc = 0.5\n'
+                 'att_acc_comp = false\nmag_declination_deg = -3.0\n')
+    sensors = load_sitl_config(path).sensors
+    assert (sensors.attitude_source, sensors.attitude_rate_hz, sensors.accel_vibration) == \
+        ("external", 120.0, 15.0)
+    assert sensors.estimator.w_acc == 0.5 and sensors.estimator.acc_comp is False
+    assert sensors.estimator.mag_declination == pytest.approx(math.radians(-3.0))
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[sensors]\nattitude_source = "mocap"\n', "sensors.attitude_source"),
+    ('[sensors.estimator]\natt_w_acc = 2.0\n', "sensors.estimator.att_w_acc"),
+    ('[sensors.estimator]\nmag_declination_deg = "north"\n', "sensors.estimator.mag_declination_deg"),
+    ('[sensors.estimator]\natt_w_accel = 0.2\n', "sensors.estimator.att_w_accel"),
+])
+def test_bad_sensor_keys_name_the_key(tmp_path, text, key):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as error:
+        load_sitl_config(path)
+    assert key in str(error.value) and str(path) in str(error.value)
