@@ -113,6 +113,24 @@ examples:
   ni-mav bench soak --minutes 2 --window 15
 """
 
+SENSORS_HELP = """\
+Gyro and IMU faults under both attitude sources, every controller on the same sensors, in
+simulated time (the offline harness, built-in plant). The attitude comes either from the
+autopilot's estimator (PX4's attitude_estimator_q on the simulated gyro, accelerometer and
+magnetometer: what ATTITUDE carries on a real flight controller, and the SITL's default) or from
+motion capture (0.05 deg, 15 ms, 120 Hz, independent of the gyro). The NI law reads no gyro, so
+a gyro fault reaches it only through the estimator; PX4's cascade reads it in its rate loop.
+
+Cases: clean (PX4 SIH noise), gyro noise x10, a 5 deg/s gyro bias, accelerometer vibration,
+a dead gyro from the start, a gyro that dies at 4 s, a gyro stuck at 4 s. Each run: 10 deg roll
+step at 0.5 s, then a hold, 10 s. A cell is the error RMS / peak [deg] of the true roll from
+the fault on, or "lost +T s": diverged T s after the fault.
+
+examples:
+  ni-mav bench sensors --json sensors.json
+  ni-mav bench sensors --controllers ni,px4 --sources estimator
+"""
+
 LINK_HELP = """\
 Start ni-mav-sitl and `ni-mav run` (separate processes, loopback UDP), hold a 10 deg roll
 reference, and impair the companion link in the SITL, one fault at a
@@ -155,8 +173,10 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks: control quality, timing, sim speed",
                                    description=HELP,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    kinds = parser.add_subparsers(dest="bench", metavar="{control,timing,sim,fuzz,soak,link}")
+    kinds = parser.add_subparsers(dest="bench",
+                                  metavar="{control,sensors,timing,sim,fuzz,soak,link}")
     _add_control(kinds)
+    _add_sensors(kinds)
     _add_timing(kinds)
     _add_sim(kinds)
     _add_fuzz(kinds)
@@ -202,6 +222,40 @@ def _add_control(kinds) -> None:
                    "the SITL config's attitude noise and latency; one measurement for all laws) "
                    "or estimator (PX4's attitude_estimator_q on the same gyro; see bench sensors)")
     p.set_defaults(bench_handler=_run_control)
+
+
+def _add_sensors(kinds) -> None:
+    from ni_mav.bench.sensors import CONTROLLERS, SOURCES
+
+    p = kinds.add_parser("sensors", help="gyro / IMU faults under both attitude sources",
+                         description=SENSORS_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controllers", type=_csv, default=list(CONTROLLERS), metavar="A,B,...",
+                   help="controllers (default " + ",".join(CONTROLLERS) + ")")
+    p.add_argument("--sources", type=_csv, default=list(SOURCES), metavar="A,B",
+                   help="attitude sources (default " + ",".join(SOURCES) + ")")
+    p.add_argument("--config", metavar="FILE", help="service config (default: installed)")
+    p.add_argument("--sitl-config", metavar="FILE", help="SITL config for the sensor levels and "
+                   "the estimator's gains (default: the installed sitl-f450.toml)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--json", metavar="PATH", help="write all results as JSON")
+    p.set_defaults(bench_handler=_run_sensors)
+
+
+def _run_sensors(args) -> int:
+    from ni_mav.bench import sensors
+
+    known = set(sensors.CONTROLLERS) | {"ni-raw", "lead-pd", "lizarralde-wen"}
+    unknown = [c for c in args.controllers if c not in known]
+    unknown += [s for s in args.sources if s not in sensors.SOURCES]
+    if unknown or not args.controllers or not args.sources or args.workers < 1:
+        print(f"ni-mav bench sensors: unknown {', '.join(unknown) or 'empty list or --workers'}; "
+              f"controllers are {', '.join(sorted(known))}, sources "
+              f"{', '.join(sensors.SOURCES)}", file=sys.stderr)
+        return 2
+    config_path, sitl_path = _default_paths(args.config, args.sitl_config)
+    return sensors.main(config_path, sitl_path, args.controllers, args.sources, args.workers,
+                        args.json, machine_info())
 
 
 def _add_timing(kinds) -> None:
