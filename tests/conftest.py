@@ -29,11 +29,24 @@ REPO = Path(__file__).resolve().parents[1]
 INTEGRATION_RERUNS = 1
 
 
+#: Unit tests that wait on the wall clock (sockets, ptys, the loop's deadlines): they run with the
+#: integration tests, one at a time, never beside another real-time test.
+REALTIME_UNIT_MODULES = {"test_link_serial", "test_link_udp", "test_loop", "test_precise_wait",
+                         "test_bench_timing", "test_realtime", "test_notify"}
+#: The pytest-xdist group of every real-time test (``--dist loadgroup`` runs a group on one
+#: worker, in order): two SITLs never fly at once, so the timing bounds mean what they say.
+REALTIME_GROUP = "realtime"
+
+
+@pytest.hookimpl(tryfirst=True)         # before pytest-xdist reads the groups
 def pytest_collection_modifyitems(items) -> None:
     for item in items:
-        if item.get_closest_marker("integration") is not None:
+        integration = item.get_closest_marker("integration") is not None
+        if integration:
             item.add_marker(pytest.mark.flaky(reruns=INTEGRATION_RERUNS,
                                               only_rerun=["AssertionError"]))
+        if integration or item.module.__name__.rsplit(".", 1)[-1] in REALTIME_UNIT_MODULES:
+            item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP))
 
 
 @pytest.fixture(scope="session")

@@ -4,8 +4,10 @@ simulator speed, hostile traffic, endurance, link faults."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import platform
+import signal
 import sys
 
 HELP = """\
@@ -301,7 +303,23 @@ def run(args) -> int:
     if handler is None:
         args.parser.print_help()
         return 2
-    return handler(args)
+    with _sigterm_as_exit():
+        return handler(args)
+
+
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """SIGTERM (``kill``, ``systemctl stop``, a CI timeout) unwinds like Ctrl-C: the benches'
+    ``finally`` blocks stop the SITL and service processes they started, instead of the default
+    action leaving them running."""
+    def terminate(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def machine_info() -> dict:

@@ -9,8 +9,11 @@ accepts and prints (the verdict's split is unit-tested in test_bench_soak_verdic
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -40,3 +43,48 @@ def test_twenty_seconds_of_flight_leak_nothing_and_the_records_rotate(tmp_path):
           f"fds {first['fds']} -> {last['fds']}, tasks {first['tasks']} -> {last['tasks']}, "
           f"{result['record_files']} record files, failsafes {result['failsafes']}, "
           f"period p50 drift {1e6 * verdict['checks'][TIMING_CHECK][0]:.0f} us (not asserted)")
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigterm_stops_the_bench_and_the_processes_it_started(tmp_path):
+    """`kill` on a running bench (systemd, a CI timeout): the SITL and the service go with it."""
+    bench = subprocess.Popen([sys.executable, "-m", "ni_mav", "bench", "soak", "--minutes", "5",
+                              "--window", "2"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        children = []
+        while time.monotonic() < deadline and len(children) < 2:     # the SITL and the service
+            time.sleep(0.5)
+            children = _children(bench.pid)
+        assert len(children) >= 2, children
+        time.sleep(3.0)
+        bench.send_signal(signal.SIGTERM)
+        assert bench.wait(timeout=60) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(_alive(pid) for pid in children):
+            time.sleep(0.2)
+        assert not [pid for pid in children if _alive(pid)]
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+        bench.communicate(timeout=10)
