@@ -13,9 +13,9 @@ and counts as lost). States are one array, shape ``(N, 17)``, packed as
 ``[p(3), v(3), q(4), omega(3), w(4)]`` (NED position and velocity, quaternion body to NED, body
 rates, rotor speeds).
 
-The arithmetic runs on columns (``y[:, k]``), each a length-N vector, so the cost per step is a
-fixed number of numpy operations whatever N: the batch pays numpy's per-call overhead once for
-all vehicles.
+Inside a step the states are transposed to ``(17, N)``, so that each state component is one
+contiguous length-N row: the cost per step is a fixed number of numpy operations whatever N, and
+the batch pays numpy's per-call overhead once for all vehicles.
 """
 
 from __future__ import annotations
@@ -69,6 +69,9 @@ class BatchedQuadrotor:
             scales["inertia_scale"][:, None]
         self.inv_tau = 1.0 / (airframe.motor_time_constant * scales["motor_lag_scale"])
         self.wind = _per_vehicle(wind_ned, self.n, "wind_ned", (3,))
+        self.wind_rows = np.ascontiguousarray(self.wind.T)
+        self.inertia_rows = np.ascontiguousarray(self.inertia.T)
+        self.inv_mass = 1.0 / self.mass
         self.rotor_reaction = bool(rotor_reaction)
         self.rotor_x = np.array([x for x, _ in airframe.rotor_positions], dtype=float)
         self.rotor_y = np.array([y for _, y in airframe.rotor_positions], dtype=float)
@@ -106,58 +109,69 @@ class BatchedQuadrotor:
         """
         if not dt > 0.0:
             raise ValueError(f"dt must be positive, not {dt!r}")
-        setpoints = self.speed_setpoints(motors)
-        zeros = np.zeros((self.n, 3))
-        tau_d = zeros if torque_disturbance is None else np.asarray(torque_disturbance, float)
-        force_d = zeros if force_disturbance is None else np.asarray(force_disturbance, float)
+        setpoints = self.speed_setpoints(motors).T                       # (4, N)
+        zeros = np.zeros((3, self.n))
+        tau_d = zeros if torque_disturbance is None else np.asarray(torque_disturbance, float).T
+        force_d = zeros if force_disturbance is None else np.asarray(force_disturbance, float).T
         inputs = (setpoints, tau_d, force_d)
-        f = self.derivative
-        k1 = f(y, inputs)
-        k2 = f(y + 0.5 * dt * k1, inputs)
-        k3 = f(y + 0.5 * dt * k2, inputs)
-        k4 = f(y + dt * k3, inputs)
-        y = y + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        y[:, 6:10] /= np.sqrt(np.einsum("ij,ij->i", y[:, 6:10], y[:, 6:10]))[:, None]
-        np.clip(y[:, 13:17], self.airframe.rotor_speed_min, self.airframe.rotor_speed_max,
-                out=y[:, 13:17])
-        return y
+        f = self._derivative
+        x = np.ascontiguousarray(np.asarray(y, dtype=float).T)     # (17, N): rows contiguous
+        k1 = f(x, inputs)
+        k2 = f(x + 0.5 * dt * k1, inputs)
+        k3 = f(x + 0.5 * dt * k2, inputs)
+        k4 = f(x + dt * k3, inputs)
+        x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x[6:10] /= np.sqrt(np.einsum("ij,ij->j", x[6:10], x[6:10]))
+        np.clip(x[13:17], self.airframe.rotor_speed_min, self.airframe.rotor_speed_max,
+                out=x[13:17])
+        return np.ascontiguousarray(x.T)
 
     def derivative(self, y: np.ndarray, inputs) -> np.ndarray:
-        """d/dt of the packed states (N, 17): :meth:`RigidBodyQuadrotor._derivative`, by column."""
+        """d/dt of the packed states (N, 17) under ``inputs`` = (rotor speed set-points (N, 4),
+        torque disturbance (N, 3), force disturbance (N, 3)): the scalar plant's, by vehicle."""
+        setpoints, tau_d, force_d = (np.asarray(v, dtype=float).T for v in inputs)
+        return self._derivative(np.ascontiguousarray(np.asarray(y, dtype=float).T),
+                                (setpoints, tau_d, force_d)).T
+
+    def _derivative(self, x: np.ndarray, inputs) -> np.ndarray:
+        """:meth:`RigidBodyQuadrotor._derivative` on states by rows (17, N): every line below
+        is one numpy operation on N vehicles (the rows are contiguous, hence fast)."""
         setpoints, tau_d, force_d = inputs
         af = self.airframe
-        v = y[:, 3:6]
-        qw, qx, qy, qz = y[:, 6], y[:, 7], y[:, 8], y[:, 9]
-        p, q, r = y[:, 10], y[:, 11], y[:, 12]
-        w = y[:, 13:17]
-        w_dot = (setpoints - w) * self.inv_tau[:, None]
+        v = x[3:6]
+        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+        p, q, r = x[10], x[11], x[12]
+        w = x[13:17]
+        w_dot = (setpoints - w) * self.inv_tau
         w2 = w * w
-        thrusts = af.kf * w2                                  # (N, 4)
-        omega_s = w @ self.spin
+        thrusts = af.kf * w2                                  # (4, N)
+        omega_s = self.spin @ w
         jr, damping = af.rotor_inertia, af.drag_angular
-        tau_x = -(thrusts @ self.rotor_y) + jr * omega_s * q + tau_d[:, 0] - damping * p
-        tau_y = (thrusts @ self.rotor_x) - jr * omega_s * p + tau_d[:, 1] - damping * q
-        tau_z = af.km * (w2 @ self.spin) + tau_d[:, 2] - damping * r
+        tau_x = -(self.rotor_y @ thrusts) + jr * omega_s * q + tau_d[0] - damping * p
+        tau_y = (self.rotor_x @ thrusts) - jr * omega_s * p + tau_d[1] - damping * q
+        tau_z = af.km * (self.spin @ w2) + tau_d[2] - damping * r
         if self.rotor_reaction:
-            tau_z = tau_z + jr * (w_dot @ self.spin)
-        ixx, iyy, izz = self.inertia[:, 0], self.inertia[:, 1], self.inertia[:, 2]
-        out = np.empty_like(y)
-        out[:, 10] = (tau_x - (izz - iyy) * q * r) / ixx
-        out[:, 11] = (tau_y - (ixx - izz) * r * p) / iyy
-        out[:, 12] = (tau_z - (iyy - ixx) * p * q) / izz
-        out[:, 6] = 0.5 * (-qx * p - qy * q - qz * r)
-        out[:, 7] = 0.5 * (qw * p + qy * r - qz * q)
-        out[:, 8] = 0.5 * (qw * q - qx * r + qz * p)
-        out[:, 9] = 0.5 * (qw * r + qx * q - qy * p)
-        out[:, 13:17] = w_dot
-        out[:, 0:3] = v
-        thrust = thrusts.sum(axis=1)
-        body_z = np.stack([2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx),
-                           1.0 - 2.0 * (qx * qx + qy * qy)], axis=1)
-        accel = (-thrust[:, None] * body_z - af.drag_linear * (v - self.wind) + force_d) \
-            / self.mass[:, None]
-        accel[:, 2] += af.gravity
-        out[:, 3:6] = accel
+            tau_z = tau_z + jr * (self.spin @ w_dot)
+        ixx, iyy, izz = self.inertia_rows
+        out = np.empty_like(x)
+        out[10] = (tau_x - (izz - iyy) * q * r) / ixx
+        out[11] = (tau_y - (ixx - izz) * r * p) / iyy
+        out[12] = (tau_z - (iyy - ixx) * p * q) / izz
+        out[6] = 0.5 * (-qx * p - qy * q - qz * r)
+        out[7] = 0.5 * (qw * p + qy * r - qz * q)
+        out[8] = 0.5 * (qw * q - qx * r + qz * p)
+        out[9] = 0.5 * (qw * r + qx * q - qy * p)
+        out[13:17] = w_dot
+        out[0:3] = v
+        thrust = thrusts.sum(axis=0)
+        inv_mass = self.inv_mass
+        drag = af.drag_linear
+        out[3] = (-thrust * 2.0 * (qx * qz + qw * qy) - drag * (v[0] - self.wind_rows[0])
+                  + force_d[0]) * inv_mass
+        out[4] = (-thrust * 2.0 * (qy * qz - qw * qx) - drag * (v[1] - self.wind_rows[1])
+                  + force_d[1]) * inv_mass
+        out[5] = (-thrust * (1.0 - 2.0 * (qx * qx + qy * qy)) - drag * (v[2] - self.wind_rows[2])
+                  + force_d[2]) * inv_mass + af.gravity
         return out
 
 
