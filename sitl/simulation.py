@@ -149,8 +149,9 @@ class Simulation:
             if event.kind == REBOOT:
                 self.reboot(down_time=event.duration)
         self._apply_model_scales(fault)
-        self.gyro_sensor.set_fault(fault.gyro_fault)
-        self.attitude_sensor.set_gyro_fault(fault.gyro_fault)
+        gyro_fault = fault.gyro_fault if fault.gyro_fault != "none" else self.config.sensors.gyro_fault
+        self.gyro_sensor.set_fault(gyro_fault)             # scheduled, else [sensors] gyro_fault
+        self.attitude_sensor.set_gyro_fault(gyro_fault)
         self.attitude_sensor.set_extra_latency(fault.extra_latency)
         if self.steps % self.control_every == 0:
             self.autopilot.step(t, self.state, self.gyro, self.attitude_estimate)
