@@ -10,9 +10,13 @@ its hover motor command held (the cost of a step does not depend on what it is a
   ``cmd_motor_speeds`` at its hover speed, one ``Multirotor.step`` (``scipy.integrate.solve_ivp``,
   RK45) per 1 ms step - an outside reference, not the F450;
 * ``closed loop``  the NI law + the built-in plant through :func:`sitl.harness.harness.run_closed_loop`
-  (250 Hz control, 4 physics steps per sample, sensor model, allocation).
+  (250 Hz control, 4 physics steps per sample, sensor model, allocation);
+* ``batched plant`` / ``batched closed loop``: :data:`BATCH` vehicles at once with numpy
+  (:mod:`sitl.vehicle.batched_dynamics`; the NI law and mixer batched,
+  :mod:`sitl.harness.batched_loop`), for Monte Carlo campaigns.
 
-``real-time factor`` is simulated seconds per wall-clock second (on one core).
+``real-time factor`` is simulated seconds per wall-clock second (on one core); for a batch it
+counts vehicle-seconds (the batch's simulated seconds times its vehicles).
 """
 
 from __future__ import annotations
@@ -98,6 +102,37 @@ def time_closed_loop(seconds: float) -> dict:
     return _rates(steps, simulated, trace.wall_time, control_rate_hz=trace.rate_hz)
 
 
+#: Vehicles per batch in the batched rows.
+BATCH = 1000
+
+
+def time_batched(seconds: float, closed_loop: bool, n: int = BATCH) -> dict:
+    """``n`` vehicles at once: the batched plant from hover, or the batched NI closed loop on the
+    roll step; steps and the real-time factor count vehicle-steps and vehicle-seconds."""
+    from ni_mav.config import default_config_path, load_config
+    from ni_mav.control.batched_ni import BatchedNIController
+    from sitl.harness.batched_loop import run_batched
+    from sitl.harness.scenarios import get_scenario
+    from sitl.vehicle.batched_dynamics import BatchedQuadrotor
+
+    config = load_config(default_config_path(), certify=False)
+    plant = BatchedQuadrotor(config.airframe, n)
+    steps = int(round(seconds / PHYSICS_DT))
+    if closed_loop:
+        law = BatchedNIController.from_config(n, config.controller, config.loop.rate_hz)
+        run = run_batched(law, plant, config.airframe, get_scenario("roll-step").reference,
+                          seconds, physics_rate_hz=1.0 / PHYSICS_DT)
+        wall = run.wall_time
+    else:
+        y = plant.hover_state()
+        motors = np.full((n, 4), config.airframe.hover_throttle)
+        started = time.perf_counter()
+        for _ in range(steps):
+            y = plant.step(y, motors, PHYSICS_DT)
+        wall = time.perf_counter() - started
+    return _rates(steps * n, steps * PHYSICS_DT * n, wall, vehicles=n)
+
+
 def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
     """Every timing as a list of rows (``name``, ``how``, rates)."""
     from ni_mav.config import default_config_path, load_config
@@ -125,6 +160,13 @@ def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
                  **time_closed_loop(seconds)})
     if progress:
         progress("closed loop")
+    batch_seconds = min(seconds, 2.0)
+    rows.append({"name": "batched plant", "how": f"{BATCH} builtin plants, numpy RK4",
+                 **time_batched(batch_seconds, closed_loop=False)})
+    rows.append({"name": "batched closed loop", "how": f"{BATCH} x (NI law 250 Hz + builtin "
+                 "plant), numpy", **time_batched(batch_seconds, closed_loop=True)})
+    if progress:
+        progress("batched")
     return rows
 
 
@@ -149,6 +191,7 @@ def sim_table(rows: list[dict]) -> str:
 
     return records_table(rows, (
         Column("simulator", "name"), Column("how it is stepped", "how"),
+        Column("vehicles", lambda r: r.get("vehicles", 1), 1.0, "{:.0f}"),
         Column("steps", "steps", 1.0, "{:.0f}"),
         Column("steps/s", "steps_per_s", 1.0, "{:.0f}"),
         Column("us/step", lambda r: 1e6 / r["steps_per_s"], 1.0, "{:.1f}"),
@@ -159,7 +202,7 @@ def main(seconds: float, json_path, profile: bool, rotorpy: bool, machine: dict)
     """``ni-mav bench sim``."""
     from ni_mav.bench.table import ProgressBar, write_json
 
-    bar = ProgressBar(4 + int(rotorpy), "bench sim")
+    bar = ProgressBar(5 + int(rotorpy), "bench sim")
     rows = run_all(seconds, rotorpy, progress=lambda note: bar.advance(1, note=note))
     bar.close()
     print(f"# ni-mav bench sim ({seconds:g} s simulated per row at a 1 kHz physics step; "

@@ -52,7 +52,10 @@ def test_bench_sim_reports_every_plant(tmp_path):
     assert run.returncode == 0, run.stderr
     data = json.loads(out.read_text())
     names = [row["name"] for row in data["rows"]]
-    assert names == ["builtin", "jsbsim", "paper", "closed loop"]
+    assert names == ["builtin", "jsbsim", "paper", "closed loop", "batched plant",
+                     "batched closed loop"]
+    batched = [row for row in data["rows"] if row["name"].startswith("batched")]
+    assert all(row["vehicles"] == 1000 and row["steps"] == 1000 * 500 for row in batched)
     for row in data["rows"]:
         assert row["steps"] >= 500 and row["steps_per_s"] > 0 and row["real_time_factor"] > 0
         assert f"| {row['name']} " in run.stdout
