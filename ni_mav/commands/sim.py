@@ -125,7 +125,8 @@ def _simulate(args, scenario) -> int:
           f"physics {plant_settings.physics_rate_hz:g} Hz, config {config.source}\n"
           f"  attitude from the {_attitude_source_text(sitl_config.sensors)}")
     if len(sitl_config.faults):
-        print(f"  + {len(sitl_config.faults)} fault event(s) from {sitl_config.source} "
+        origin = f"{sitl_config.source} and --fault" if args.fault else str(sitl_config.source)
+        print(f"  + {len(sitl_config.faults)} fault event(s) from {origin} "
               "(link faults and reboots need the MAVLink SITL and are ignored offline)")
     trace = run_closed_loop(controller, plant, config.airframe, scenario,
                             sensors=sitl_config.sensors, faults=sitl_config.faults,

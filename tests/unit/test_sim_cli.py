@@ -107,3 +107,24 @@ def test_long_runs_show_progress_on_stderr(default_config_path, monkeypatch, cap
     assert main(["sim", str(default_config_path), "--no-plot", "--duration", "0.5"]) == 0
     captured = capsys.readouterr()
     assert "simulating... 100 %" in captured.err and "simulating" not in captured.out
+
+
+@pytest.mark.parametrize("source, code, says", [
+    ("estimator", 1, "attitude from the estimator (PX4 attitude_estimator_q"),
+    ("external", 0, "attitude from the external source (0.1 deg noise, 10 ms latency"),
+])
+def test_a_gyro_dying_mid_run_and_the_attitude_source(default_config_path, tmp_path, capsys,
+                                                      source, code, says):
+    """The gyro dies 1 s into a 4 s hold after the roll step: the NI law is lost with the
+    estimator's attitude (exit 1, DIVERGED) and flies on with an external one."""
+    result = main(["sim", str(default_config_path), "--no-plot", "--duration", "4",
+                   "--attitude-source", source, "--fault", "gyro_dead@1"])
+    out = capsys.readouterr()
+    assert result == code, out.out + out.err
+    assert says in out.out and "fault event(s) from" in out.out and "--fault" in out.out
+    assert ("DIVERGED" in out.err) == (code == 1)
+
+
+def test_a_bad_fault_spec_is_a_config_error(default_config_path, capsys):
+    assert main(["sim", str(default_config_path), "--no-plot", "--fault", "gyro_dead@x"]) != 0
+    assert "gyro_dead@x" in capsys.readouterr().err
