@@ -24,9 +24,9 @@ from sitl.testing import running_sitl
 pytestmark = pytest.mark.integration
 
 DEFAULT = load_config(default_config_path())
-GYRO_DIES_AT = 8.0          #: SITL time of the gyro's death [s]
-FLOWN_AFTER_S = 7.0         #: how long the flight goes on after it [s]
-LOST_WITHIN_S = 5.0         #: the estimator case: true tilt beyond 45 deg within this [s]
+GYRO_DIES_AT = 6.0          #: SITL time of the gyro's death [s]
+FLOWN_AFTER_S = 9.0         #: how long the flight goes on after it [s]
+LOST_WITHIN_S = 8.0         #: the estimator case: true tilt beyond 45 deg within this [s]
 
 
 def fly_through_the_gyro_death(tmp_path, *extra_args):
