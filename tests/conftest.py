@@ -33,6 +33,8 @@ INTEGRATION_RERUNS = 1
 #: integration tests, one at a time, never beside another real-time test.
 REALTIME_UNIT_MODULES = {"test_link_serial", "test_link_udp", "test_loop", "test_precise_wait",
                          "test_bench_timing", "test_realtime", "test_notify"}
+#: Integration tests that start nothing real-time (file checks): free to run beside the others.
+NOT_REALTIME_MODULES = {"test_deploy_files"}
 #: The pytest-xdist group of every real-time test (``--dist loadgroup`` runs a group on one
 #: worker, in order): two SITLs never fly at once, so the timing bounds mean what they say.
 REALTIME_GROUP = "realtime"
@@ -45,7 +47,8 @@ def pytest_collection_modifyitems(items) -> None:
         if integration:
             item.add_marker(pytest.mark.flaky(reruns=INTEGRATION_RERUNS,
                                               only_rerun=["AssertionError"]))
-        if integration or item.module.__name__.rsplit(".", 1)[-1] in REALTIME_UNIT_MODULES:
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        if (integration and module not in NOT_REALTIME_MODULES) or module in REALTIME_UNIT_MODULES:
             item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP))
 
 
