@@ -4,7 +4,7 @@
 
 ``"estimator"`` (default)
     :class:`EstimatedAttitude`: PX4's ``attitude_estimator_q`` (:mod:`sitl.vehicle.estimator`)
-    fed by the simulated IMU (:mod:`sitl.vehicle.imu`) at 250 Hz, as on a real flight
+    fed by the simulated IMU (:mod:`sitl.vehicle.imu`: window means) at 250 Hz, as on a real flight
     controller. A gyro fault reaches the attitude: a bias beyond what the estimator learns
     tilts it, a dead or stuck gyro leaves only the slow accelerometer correction.
 ``"external"``
@@ -20,6 +20,8 @@ fault) and :meth:`set_gyro_fault`.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -60,7 +62,9 @@ class EstimatedAttitude:
 
     def __init__(self, config: SensorConfig, seed: int) -> None:
         self.config = config
-        gyro = GyroSensor(config, np.random.default_rng([seed, 3]))
+        # The gyro's noise is drawn with the window's mean (Imu.sample); bias, faults, range here.
+        gyro = GyroSensor(dataclasses.replace(config, gyro_noise=0.0),
+                          np.random.default_rng([seed, 3]))
         self.imu = Imu(config, np.random.default_rng([seed, 4]), gyro)
         self.estimator = AttitudeEstimator(config.estimator)
         self.period = 1.0 / config.estimator.rate_hz
@@ -91,9 +95,9 @@ class EstimatedAttitude:
             return
         dt = time - self._last_time
         self._last_time = time
-        self.imu.sample(time, state, acceleration_ned, dt)
+        self.imu.accumulate(state, acceleration_ned, dt)
         if time + 1e-9 >= self._next_update:
-            gyro, accel, mag, kinematic = self.imu.mean()
+            gyro, accel, mag, kinematic = self.imu.sample(state)
             q = self.estimator.update(gyro, accel, mag, self.period, kinematic_accel_ned=kinematic)
             self._delay.push_quaternion(time, q)
             self._next_update += self.period

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ni_mav.control.angles import quaternion_multiply, quaternion_to_rotation, wrap_pi_scalar
+from ni_mav.control.angles import quaternion_multiply, wrap_pi_scalar
 from sitl.vehicle.imu import MAG_DECLINATION
 
 GRAVITY = 9.80665                      #: m/s^2 (PX4 CONSTANTS_ONE_G)
@@ -152,65 +152,69 @@ class AttitudeEstimator:
             The vehicle's acceleration in NED [m/s^2] for ``acc_comp`` (PX4: the local-position
             velocity differentiated); ``None`` when no velocity is available.
         """
-        gyro, accel, mag = (np.asarray(v, dtype=float) for v in (gyro, accel, mag))
         if not self.initialised:
-            self.quaternion = quaternion_from_accel_mag(accel, mag, self.config.mag_declination)
+            self.quaternion = quaternion_from_accel_mag(np.asarray(accel, dtype=float),
+                                                        np.asarray(mag, dtype=float),
+                                                        self.config.mag_declination)
             return self.quaternion.copy()
-        previous = self.quaternion
-        rotation = quaternion_to_rotation(previous)          # body to NED
-        correction = (self._mag_correction(rotation, mag, gyro)
-                      + self._accel_correction(rotation, accel, kinematic_accel_ned))
-        self._learn_bias(correction, gyro, dt)
-        self.rates = gyro + self.gyro_bias
-        omega = self.rates + correction
-        q = previous + 0.5 * quaternion_multiply(previous, (0.0, *omega)) * dt
-        if not np.all(np.isfinite(q)) or not q.any():
+        # Python floats throughout: this runs 250 times per simulated second inside the SITL's
+        # real-time loop, and numpy's per-call overhead on 3-vectors would cost 4x as much.
+        config = self.config
+        gx, gy, gz = (float(v) for v in gyro)
+        w, x, y, z = (float(v) for v in self.quaternion)
+        r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)
+        r10, r11, r12 = 2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)
+        r20, r21, r22 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+        spin = math.sqrt(gx * gx + gy * gy + gz * gz)
+        cx = cy = cz = 0.0
+        mx, my, mz = (float(v) for v in mag)
+        if config.w_mag != 0.0 and (mx or my or mz):
+            # heading error of the field seen in NED; back into the body: R^T (0, 0, -error)
+            north, east = r00 * mx + r01 * my + r02 * mz, r10 * mx + r11 * my + r12 * mz
+            error = wrap_pi_scalar(math.atan2(east, north) - config.mag_declination)
+            gain = min(spin / FIFTY_DPS, 10.0) if spin > FIFTY_DPS else 1.0
+            scale = -error * config.w_mag * gain
+            cx, cy, cz = r20 * scale, r21 * scale, r22 * scale
+        ax, ay, az = (float(v) for v in accel)
+        use_accel = True
+        if kinematic_accel_ned is not None and config.acc_comp:
+            kn, ke, kd = (float(v) for v in kinematic_accel_ned)   # minus R^T a_kin
+            ax -= r00 * kn + r10 * ke + r20 * kd
+            ay -= r01 * kn + r11 * ke + r21 * kd
+            az -= r02 * kn + r12 * ke + r22 * kd
+        else:
+            use_accel = (0.9 * GRAVITY) ** 2 < ax * ax + ay * ay + az * az < (1.1 * GRAVITY) ** 2
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        if use_accel and norm > 0.0:
+            # k x a / |a| with k = R^T e_z, the NED down axis seen in the body
+            scale = config.w_acc / norm
+            cx += (r21 * az - r22 * ay) * scale
+            cy += (r22 * ax - r20 * az) * scale
+            cz += (r20 * ay - r21 * ax) * scale
+        bx, by, bz = (float(v) for v in self.gyro_bias)
+        if spin < BIAS_LEARNING_MAX_RATE:
+            limit, weight = config.bias_max, config.w_gyro_bias * dt
+            bx = min(limit, max(-limit, bx + cx * weight))
+            by = min(limit, max(-limit, by + cy * weight))
+            bz = min(limit, max(-limit, bz + cz * weight))
+        px, py, pz = gx + bx, gy + by, gz + bz
+        ox, oy, oz = px + cx, py + cy, pz + cz
+        half = 0.5 * dt                            # q += 0.5 q (x) (0, omega) dt, normalised
+        nw = w + half * (-x * ox - y * oy - z * oz)
+        nx = x + half * (w * ox + y * oz - z * oy)
+        ny = y + half * (w * oy - x * oz + z * ox)
+        nz = z + half * (w * oz + x * oy - y * ox)
+        length = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        if not (math.isfinite(length) and length > 0.0):
             self.rates = np.zeros(3)            # PX4: back to the last good state, bias reset
             self.gyro_bias = np.zeros(3)
-            return previous.copy()
-        self.quaternion = _unit(q)
+            return self.quaternion.copy()
+        self.gyro_bias = np.array([bx, by, bz])
+        self.rates = np.array([px, py, pz])
+        self.quaternion = np.array([nw, nx, ny, nz]) / length
         return self.quaternion.copy()
-
-    def _mag_correction(self, rotation, mag, gyro) -> np.ndarray:
-        config = self.config
-        if config.w_mag == 0.0 or not mag.any():
-            return np.zeros(3)
-        mag_world = rotation @ mag
-        error = wrap_pi_scalar(math.atan2(mag_world[1], mag_world[0]) - config.mag_declination)
-        spin = _norm(gyro)
-        gain = min(spin / FIFTY_DPS, 10.0) if spin > FIFTY_DPS else 1.0
-        return rotation[2] * (-error * config.w_mag * gain)      # R^T (0, 0, -error) w g
-
-    def _accel_correction(self, rotation, accel, kinematic_accel_ned) -> np.ndarray:
-        config = self.config
-        if kinematic_accel_ned is not None and config.acc_comp:
-            accel = accel - rotation.T @ np.asarray(kinematic_accel_ned, dtype=float)
-        elif not (0.9 * GRAVITY) ** 2 < float(accel @ accel) < (1.1 * GRAVITY) ** 2:
-            return np.zeros(3)
-        norm = _norm(accel)
-        if norm == 0.0:
-            return np.zeros(3)
-        return _cross(rotation[2], accel) * (config.w_acc / norm)   # k x a/|a|, k = R^T e_z
-
-    def _learn_bias(self, correction, gyro, dt: float) -> None:
-        if _norm(gyro) >= BIAS_LEARNING_MAX_RATE:
-            return
-        limit = self.config.bias_max
-        self.gyro_bias = np.clip(self.gyro_bias + correction * self.config.w_gyro_bias * dt,
-                                 -limit, limit)
-
-
-# numpy's cross and norm are general (any shape); for one 3-vector these are 10x faster, and the
-# estimator runs 250 times per simulated second.
-def _cross(a, b) -> np.ndarray:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
-def _norm(v) -> float:
-    return math.sqrt(float(v @ v))
 
 
 def _unit(q) -> np.ndarray:
     q = np.asarray(q, dtype=float)
-    return q / _norm(q)
+    return q / math.sqrt(float(q @ q))

@@ -115,9 +115,10 @@ def test_long_runs_show_progress_on_stderr(default_config_path, monkeypatch, cap
 ])
 def test_a_gyro_dying_mid_run_and_the_attitude_source(default_config_path, tmp_path, capsys,
                                                       source, code, says):
-    """The gyro dies 1 s into a 4 s hold after the roll step: the NI law is lost with the
-    estimator's attitude (exit 1, DIVERGED) and flies on with an external one."""
-    result = main(["sim", str(default_config_path), "--no-plot", "--duration", "4",
+    """The gyro dies 1 s into the roll step's hold, 9 s flown: the NI law is lost with the
+    estimator's attitude (exit 1, DIVERGED: 5.4 s after, measured) and flies on with an external
+    one."""
+    result = main(["sim", str(default_config_path), "--no-plot", "--duration", "9",
                    "--attitude-source", source, "--fault", "gyro_dead@1"])
     out = capsys.readouterr()
     assert result == code, out.out + out.err
