@@ -29,19 +29,19 @@ REPO = Path(__file__).resolve().parents[1]
 INTEGRATION_RERUNS = 1
 
 
-#: Unit tests that wait on the wall clock (sockets, ptys, the loop's deadlines): they run with the
-#: integration tests, one at a time, never beside another real-time test.
+#: Unit tests that wait on the wall clock (sockets, ptys, the loop's deadlines).
 REALTIME_UNIT_MODULES = {"test_link_serial", "test_link_udp", "test_loop", "test_precise_wait",
                          "test_bench_timing", "test_realtime", "test_notify"}
-#: Integration tests that start nothing real-time (file checks): free to run beside the others.
+#: Integration tests that start nothing real-time (file checks).
 NOT_REALTIME_MODULES = {"test_deploy_files"}
-#: The pytest-xdist group of every real-time test (``--dist loadgroup`` runs a group on one
-#: worker, in order): two SITLs never fly at once, so the timing bounds mean what they say.
-REALTIME_GROUP = "realtime"
 
 
-@pytest.hookimpl(tryfirst=True)         # before pytest-xdist reads the groups
 def pytest_collection_modifyitems(items) -> None:
+    """Integration tests get one rerun on a failed assertion. Real-time tests (the integration
+    tests that start processes, and the unit tests above) are marked ``realtime``: the README's
+    test command runs everything else first on every core (``-m "not realtime" -n auto``), then
+    these alone, one at a time (``-m realtime``). On 2 cores one busy process beside a SITL and a
+    service is enough to starve the SITL's 1 kHz loop, so nothing runs beside them."""
     for item in items:
         integration = item.get_closest_marker("integration") is not None
         if integration:
@@ -49,7 +49,7 @@ def pytest_collection_modifyitems(items) -> None:
                                               only_rerun=["AssertionError"]))
         module = item.module.__name__.rsplit(".", 1)[-1]
         if (integration and module not in NOT_REALTIME_MODULES) or module in REALTIME_UNIT_MODULES:
-            item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP))
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture(scope="session")

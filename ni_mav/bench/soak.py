@@ -160,6 +160,10 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
               "windows": loop, "record_files": len(list(log_dir.glob("*"))),
               "failsafes": sum("-> FAILSAFE" in line for line in output.lines),
               "transitions": output.transitions(),
+              # what the service said of the autopilot (requests, refusals, its STATUSTEXTs):
+              # why it did or did not re-engage after a failsafe
+              "autopilot_lines": [line for line in output.lines if any(
+                  word in line for word in ("requesting", "refused", "autopilot:", "arming"))][-60:],
               "output_tail": output.lines[-10:]}
     result["verdict"] = verdict(result)
     return result
