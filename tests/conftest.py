@@ -29,9 +29,10 @@ REPO = Path(__file__).resolve().parents[1]
 INTEGRATION_RERUNS = 1
 
 
-#: Unit tests that wait on the wall clock (sockets, ptys, the loop's deadlines).
+#: Tests without the integration marker that wait on the wall clock (sockets, ptys, the loop's
+#: deadlines on the real clock).
 REALTIME_UNIT_MODULES = {"test_link_serial", "test_link_udp", "test_loop", "test_precise_wait",
-                         "test_bench_timing", "test_realtime", "test_notify"}
+                         "test_bench_timing", "test_realtime", "test_notify", "test_service_loop"}
 #: Integration tests that start nothing real-time (file checks).
 NOT_REALTIME_MODULES = {"test_deploy_files"}
 

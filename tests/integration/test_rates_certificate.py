@@ -58,7 +58,11 @@ def yaw_step_config(path, allow_uncertified: bool = False):
 def fly_yaw_step(tmp_path, config, autopilot: str, caplog):
     truth = tmp_path / "truth.npz"
     with caplog.at_level("INFO"):
-        with running_sitl(autopilot=autopilot, truth_log=truth) as vehicle:
+        # An external attitude 10 ms late, as the SITL gave until it had an estimator: the 83 deg
+        # cycle below was measured that way. With the estimator's attitude, about 4 ms old, that
+        # marginal yaw (|z| 1.008) does not cycle on ArduCopter (0.2 deg peak to peak).
+        with running_sitl(autopilot=autopilot, truth_log=truth,
+                          extra_args=("--attitude-source", "external")) as vehicle:
             flight = fly(config, vehicle.companion_url, log_dir=tmp_path, timeout=30,
                          until=lambda s: engaged_for(s) > FLY_FOR)
     assert flight.reason == "condition met", flight.service.machine.history
