@@ -120,8 +120,3 @@ class EstimatedAttitude:
     def raw_imu(self):
         """The last IMU sample ``(gyro [rad/s], accel [m/s^2], mag [gauss])`` (HIGHRES_IMU)."""
         return self.imu.last
-
-    @property
-    def gyro_bias_estimate(self) -> np.ndarray:
-        """The estimator's learnt gyro bias correction [rad/s] (PX4 adds it to the gyro)."""
-        return self.estimator.gyro_bias.copy()

@@ -126,13 +126,6 @@ class BatchedQuadrotor:
                 out=x[13:17])
         return np.ascontiguousarray(x.T)
 
-    def derivative(self, y: np.ndarray, inputs) -> np.ndarray:
-        """d/dt of the packed states (N, 17) under ``inputs`` = (rotor speed set-points (N, 4),
-        torque disturbance (N, 3), force disturbance (N, 3)): the scalar plant's, by vehicle."""
-        setpoints, tau_d, force_d = (np.asarray(v, dtype=float).T for v in inputs)
-        return self._derivative(np.ascontiguousarray(np.asarray(y, dtype=float).T),
-                                (setpoints, tau_d, force_d)).T
-
     def _derivative(self, x: np.ndarray, inputs) -> np.ndarray:
         """:meth:`RigidBodyQuadrotor._derivative` on states by rows (17, N): every line below
         is one numpy operation on N vehicles (the rows are contiguous, hence fast)."""
