@@ -1,0 +1,1 @@
+"""Compiled (numba) kernels of the offline closed loop, for Monte Carlo campaigns."""
