@@ -2,8 +2,10 @@
 
 ``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP. The service flies a
 repeating step script (roll and pitch +-10 deg, a step every 2 s, written into a copy of the
-config), with a size cap on its records (``[log] max_file_mb``) so that the run also exercises
-the rotation. Every ``window_s`` the bench samples the service process from ``/proc``: resident
+config) with its velocity-free altitude hold (``[thrust] mode = "altitude"``: in ``"hover"`` the
+open-loop collective lets the height wander by a few cm/s, and from 10 m a long flight reaches
+the ground), and with a size cap on its records (``[log] max_file_mb``) so that the run also
+exercises the rotation. Every ``window_s`` the bench samples the service process from ``/proc``: resident
 memory (``VmRSS``), open file descriptors, threads; its asyncio task count from the ``tasks=``
 field of its sd_notify STATUS line (the bench listens on ``$NOTIFY_SOCKET``); and the size of its
 log directory. At the end it reads the loop CSV parts and gives, per window, the period error and
@@ -14,15 +16,18 @@ It fails (exit 1) when a resource leaks or the service dies:
 * resident memory grows faster than :data:`MAX_RSS_SLOPE_KB_PER_MIN` (least-squares slope over
   the windows after the first, which holds the start-up),
 * the file descriptors or asyncio tasks at the end exceed those after the first window, or
-* the service stopped before the end or exited non-zero.
+* the service stopped before the end or exited non-zero, or
+* the flight was lost: the service is not ACTIVE at the end, or was ACTIVE for less than
+  :data:`MIN_ACTIVE_FRACTION` of the time from its first engagement on (from the loop CSVs).
 
 It exits 3 when only the timing drifted: the median period error of the last window exceeds the
 first's by more than :data:`MAX_PERIOD_DRIFT_S`. That is wall-clock timing, so on a shared machine
 it also measures the neighbours' load; on a dedicated companion it is a finding (a growing heap
 slowing the loop, a log device filling up). Exit 3 keeps the two apart.
 
-Failsafes are reported with their reasons but do not fail the soak: on a shared machine a stale
-attitude under load is the safety net working, not a leak.
+Failsafes are reported with their reasons. One that hands back and re-engages does not fail the
+soak by itself (on a shared machine a stale attitude under load is the safety net working, not a
+leak); one after which the flight does not resume does.
 """
 
 from __future__ import annotations
@@ -43,11 +48,14 @@ import numpy as np
 MAX_RSS_SLOPE_KB_PER_MIN = 200.0
 #: Largest rise of the median period error from the first window to the last [s].
 MAX_PERIOD_DRIFT_S = 0.0002
+#: Least share of the time from the first engagement on that the service must be ACTIVE.
+MIN_ACTIVE_FRACTION = 0.9
 #: Steps of the repeating script: one every this many seconds [s].
 STEP_EVERY_S = 2.0
 #: The one wall-clock check: it alone gives exit 3 rather than 1.
 TIMING_CHECK = "period p50 drift [s]"
 _TASKS = re.compile(r"tasks=(\d+)")
+_TRANSITION = re.compile(r"[A-Z]+ -> ([A-Z]+)\b")
 
 
 def soak_config(source: Path, minutes: float, target: Path, max_file_mb: float) -> Path:
@@ -57,6 +65,7 @@ def soak_config(source: Path, minutes: float, target: Path, max_file_mb: float) 
     rate_config(source, _rate_of(source), target)
     text = target.read_text()
     text = re.sub(r'(?m)^(\s*mode\s*=\s*)"fixed"', r'\1"script"', text, count=1)
+    text = re.sub(r'(?m)^(\s*mode\s*=\s*)"hover"', r'\1"altitude"', text, count=1)
     text = re.sub(r"(?m)^(\s*max_file_mb\s*=\s*)[0-9.]+", rf"\g<1>{max_file_mb:g}", text, count=1)
     steps = []
     angles = ((10.0, 0.0), (0.0, 10.0), (-10.0, 0.0), (0.0, -10.0))
@@ -124,7 +133,7 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
     config = soak_config(config_path, minutes, workdir / "ni-mav-soak.toml", max_file_mb)
     log_dir = workdir / "logs"
     listener = StatusListener(workdir / "notify.sock")
-    samples, started = [], None
+    samples, started, before_stop = [], None, []
     with running_sitl(truth_log=False) as vehicle:
         command = [sys.executable, "-m", "ni_mav", "run", str(config), "--connect",
                    vehicle.companion_url, "--log-dir", str(log_dir),
@@ -150,14 +159,18 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
                 if progress is not None:
                     progress(k, windows, samples[-1])
             alive = service.poll() is None
+            before_stop = list(output.lines)
         finally:
             stop_process(service, timeout=30.0)
             output.thread.join(5.0)
             listener.close()
     loop = window_statistics(log_dir, window_s, _rate_of(config))
+    active_s, flown_s = flight_time(log_dir, _rate_of(config))
+    last_state = state_before_stop(before_stop)
     result = {"minutes": minutes, "window_s": window_s, "reached_active": active,
               "alive_at_end": alive, "exit_code": service.returncode, "samples": samples,
-              "windows": loop, "record_files": len(list(log_dir.glob("*"))),
+              "windows": loop, "active_s": active_s, "flown_s": flown_s,
+              "last_state": last_state, "record_files": len(list(log_dir.glob("*"))),
               "failsafes": sum("-> FAILSAFE" in line for line in output.lines),
               "transitions": output.transitions(),
               # what the service said of the autopilot (requests, refusals, its STATUSTEXTs):
@@ -169,22 +182,52 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
     return result
 
 
-def window_statistics(log_dir: Path, window_s: float, rate_hz: float) -> list[dict]:
-    """Per window of ACTIVE time: period error and latency p50 / p99 [s], from every CSV part."""
+def _loop_rows(log_dir: Path):
     from ni_mav.records import read_loop_csv
 
-    t, period, latency = [], [], []
+    t, states, period, latency = [], [], [], []
     for part in sorted(log_dir.glob("*.csv"), key=lambda p: p.stat().st_mtime):
         columns = read_loop_csv(part)
-        active = np.array([s == "ACTIVE" for s in columns["state"]], dtype=bool)
-        t += list(np.asarray(columns["t"])[active])
-        period += list(np.asarray(columns["period"])[active])
-        latency += list(np.asarray(columns["latency"])[active])
-    if not t:
+        t += list(columns["t"])
+        states += list(columns["state"])
+        period += list(columns["period"])
+        latency += list(columns["latency"])
+    order = np.argsort(np.asarray(t, dtype=float), kind="stable")
+    return (np.asarray(t, dtype=float)[order], np.asarray(states, dtype=object)[order],
+            np.asarray(period, dtype=float)[order], np.asarray(latency, dtype=float)[order])
+
+
+def state_before_stop(lines: list[str]) -> str | None:
+    """The service's state in its last transition line (``... OLD -> NEW: why``)."""
+    for line in reversed(lines):
+        match = _TRANSITION.search(line)
+        if match:
+            return match.group(1)
+    return None
+
+
+def flight_time(log_dir: Path, rate_hz: float) -> tuple[float, float]:
+    """``(ACTIVE time, time from the first ACTIVE tick to the last tick)`` [s] from every loop
+    CSV part (``STOPPED`` rows, after the bench's own shutdown, are not counted)."""
+    t, states, period, _ = _loop_rows(log_dir)
+    running = states != "STOPPED"
+    t, states, period = t[running], states[running], period[running]
+    active = states == "ACTIVE"
+    if not np.any(active):
+        return 0.0, 0.0
+    first = int(np.argmax(active))
+    # each tick's measured period is the time it stood for (a tick count would assume the rate)
+    period = np.where(np.isfinite(period), period, 1.0 / rate_hz)
+    return float(np.sum(period[active][1:])), float(t[-1] - t[first])
+
+
+def window_statistics(log_dir: Path, window_s: float, rate_hz: float) -> list[dict]:
+    """Per window of ACTIVE time: period error and latency p50 / p99 [s], from every CSV part."""
+    t, states, period, latency = _loop_rows(log_dir)
+    active = states == "ACTIVE"
+    t, period, latency = t[active], period[active], latency[active]
+    if not t.size:
         return []
-    t, period, latency = np.array(t), np.array(period), np.array(latency)
-    order = np.argsort(t)
-    t, period, latency = t[order], period[order], latency[order]
     error = np.abs(period - 1.0 / rate_hz)
     out = []
     for start in np.arange(t[0], t[-1], window_s):
@@ -203,8 +246,13 @@ def window_statistics(log_dir: Path, window_s: float, rate_hz: float) -> list[di
 def verdict(result: dict) -> dict:
     """The pass/fail checks of the module docstring, each with its measured value."""
     samples, windows = result["samples"], result["windows"]
-    checks = {"flew to the end": bool(result["reached_active"] and result["alive_at_end"]
-                                      and result["exit_code"] == 0)}
+    checks = {"service ran to the end": bool(result["reached_active"] and result["alive_at_end"]
+                                             and result["exit_code"] == 0),
+              "ACTIVE at the end": (result.get("last_state") or "-",
+                                    result.get("last_state") == "ACTIVE")}
+    flown = result.get("flown_s") or 0.0
+    fraction = result.get("active_s", 0.0) / flown if flown > 0 else math.nan
+    checks["time ACTIVE [%]"] = (100.0 * fraction, bool(fraction >= MIN_ACTIVE_FRACTION))
     later = samples[1:] if len(samples) > 2 else samples
     slope = math.nan
     if len(later) >= 2:
@@ -286,5 +334,6 @@ def main(config_path: str, minutes: float, window_s: float, json_path, max_file_
     return 0
 
 
-__all__ = ["MAX_PERIOD_DRIFT_S", "MAX_RSS_SLOPE_KB_PER_MIN", "TIMING_CHECK", "directory_bytes", "main",
+__all__ = ["MAX_PERIOD_DRIFT_S", "MAX_RSS_SLOPE_KB_PER_MIN", "MIN_ACTIVE_FRACTION", "TIMING_CHECK",
+           "directory_bytes", "flight_time", "main", "state_before_stop",
            "proc_sample", "run_soak", "soak_config", "soak_table", "verdict", "window_statistics"]

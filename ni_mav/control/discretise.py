@@ -6,12 +6,13 @@ Importing :mod:`scipy.signal` pulls in :mod:`scipy.stats` and costs 1.1-1.4 s, p
 service start (the law discretises its filter, the certificate its loop, at configure): on a
 companion that restarts after a crash, that is over a second longer with the vehicle in the
 autopilot's hold. ``tests/unit/test_discretise.py`` holds both equal to scipy.signal's to 1e-12.
+:mod:`scipy.linalg` itself (about 0.5 s) is imported on first use, not with this module: the
+SITL imports the control package for its angle helpers and never discretises.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm, solve
 
 
 def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -23,6 +24,8 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     n, m = a.shape[0], b.shape[1]
     if dt <= 0.0:
         return np.eye(n), np.zeros_like(b, dtype=float)
+    from scipy.linalg import expm
+
     augmented = np.zeros((n + m, n + m))
     augmented[:n, :n], augmented[:n, n:] = a, b
     exponential = expm(augmented * dt)
@@ -31,6 +34,8 @@ def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 
 def tustin(a, b, c, d, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(A_d, B_d, C_d, D_d)`` by the bilinear (Tustin) transform ``s = (2/dt)(z - 1)/(z + 1)``."""
+    from scipy.linalg import solve
+
     a, b, c, d = (np.atleast_2d(np.asarray(v, dtype=float)) for v in (a, b, c, d))
     n = a.shape[0]
     ima = np.eye(n) - 0.5 * dt * a

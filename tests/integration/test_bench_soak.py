@@ -39,9 +39,11 @@ def test_twenty_seconds_of_flight_leak_nothing_and_the_records_rotate(tmp_path):
     assert first["tasks"] is not None and last["tasks"] == first["tasks"]
     assert last["fds"] <= first["fds"]
     assert verdict["checks"]["rss slope [kB/min]"][1]
+    assert verdict["checks"]["ACTIVE at the end"][1] and verdict["checks"]["time ACTIVE [%]"][1]
     print(f"measured: 21 s soak: RSS {first['rss_kb'] / 1024:.1f} -> {last['rss_kb'] / 1024:.1f} MB, "
           f"fds {first['fds']} -> {last['fds']}, tasks {first['tasks']} -> {last['tasks']}, "
           f"{result['record_files']} record files, failsafes {result['failsafes']}, "
+          f"ACTIVE {verdict['checks']['time ACTIVE [%]'][0]:.1f} % of the flight, "
           f"period p50 drift {1e6 * verdict['checks'][TIMING_CHECK][0]:.0f} us (not asserted)")
 
 
