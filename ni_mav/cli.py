@@ -15,7 +15,7 @@ import sys
 from ni_mav import __version__
 from ni_mav.errors import CertificateError, ConfigError
 
-COMMANDS = ("run", "demo", "check", "sim", "bench", "tune", "signing")
+COMMANDS = ("run", "demo", "check", "sim", "bench", "tune", "campaign", "signing")
 
 DESCRIPTION = """\
 Velocity-free nonlinear negative-imaginary (NI) attitude control of a quadrotor over MAVLink.

@@ -33,8 +33,8 @@ INTEGRATION_RERUNS = 1
 #: deadlines on the real clock).
 REALTIME_UNIT_MODULES = {"test_link_serial", "test_link_udp", "test_loop", "test_precise_wait",
                          "test_bench_timing", "test_realtime", "test_notify", "test_service_loop"}
-#: Integration tests that start nothing real-time (file checks).
-NOT_REALTIME_MODULES = {"test_deploy_files"}
+#: Integration tests that start nothing real-time (file checks; campaigns in simulated time).
+NOT_REALTIME_MODULES = {"test_deploy_files", "test_campaign"}
 
 
 def pytest_collection_modifyitems(items) -> None:

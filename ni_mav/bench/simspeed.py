@@ -13,7 +13,10 @@ its hover motor command held (the cost of a step does not depend on what it is a
   (250 Hz control, 4 physics steps per sample, sensor model, allocation);
 * ``batched plant`` / ``batched closed loop``: :data:`BATCH` vehicles at once with numpy
   (:mod:`sitl.vehicle.batched_dynamics`; the NI law and mixer batched,
-  :mod:`sitl.harness.batched_loop`), for Monte Carlo campaigns.
+  :mod:`sitl.harness.batched_loop`);
+* ``compiled plant`` / ``compiled closed loop`` (NI, PX4) / ``compiled closed loop, 1 vehicle``:
+  the numba kernels ``ni-mav campaign`` flies (:mod:`sitl.harness.compiled`), warmed up first
+  (the one-off compilation is not timed); only when numba is installed (the [cluster] extra).
 
 ``real-time factor`` is simulated seconds per wall-clock second (on one core); for a batch it
 counts vehicle-seconds (the batch's simulated seconds times its vehicles).
@@ -133,6 +136,43 @@ def time_batched(seconds: float, closed_loop: bool, n: int = BATCH) -> dict:
     return _rates(steps * n, steps * PHYSICS_DT * n, wall, vehicles=n)
 
 
+def time_compiled(seconds: float, kind: str, n: int = BATCH) -> dict | None:
+    """The compiled kernels (None without numba): ``kind`` "plant" (hover command held), or
+    "ni" / "px4" (the closed loop on a 10 deg roll step with attitude and gyro noise)."""
+    from importlib.util import find_spec
+
+    if find_spec("numba") is None:
+        return None
+    from ni_mav.bench.control import build_controller
+    from ni_mav.config import default_config_path, load_config
+    from sitl.harness.compiled import plant as compiled_plant
+    from sitl.harness.compiled.engine import fly_batch, scenario_rows
+
+    config = load_config(default_config_path(), certify=False)
+    airframe = config.airframe
+    steps = int(round(seconds / PHYSICS_DT))
+    if kind == "plant":
+        vp = compiled_plant.vehicle_params(airframe, n)
+        ac = compiled_plant.airframe_constants(airframe)
+        y = np.zeros((n, compiled_plant.STATE_SIZE))
+        y[:, 2], y[:, 6] = -100.0, 1.0
+        y[:, 13:17] = compiled_plant.hover_speed(vp[0], ac)
+        motors = np.full((n, 4), airframe.hover_throttle)
+        torque = np.zeros((n, 3))
+        compiled_plant.step_many(y[:1].copy(), motors[:1], torque[:1], PHYSICS_DT, vp[:1], ac, 1)
+        started = time.perf_counter()
+        compiled_plant.step_many(y, motors, torque, PHYSICS_DT, vp, ac, steps)
+        wall = time.perf_counter() - started
+        return _rates(steps * n, steps * PHYSICS_DT * n, wall, vehicles=n)
+    controller = build_controller(kind, config, config.loop.rate_hz, 1.0 / PHYSICS_DT)
+    rows = scenario_rows(n, step_at=0.5, step=(math.radians(10.0), 0.0, 0.0),
+                         att_noise=(math.radians(0.1),) * 3, gyro_noise=(math.radians(0.5),) * 3)
+    fly_batch(controller, airframe, 1, 0.1, scenarios=rows[:1])            # compile / load
+    run = fly_batch(controller, airframe, n, seconds, scenarios=rows, seeds=np.arange(n))
+    return _rates(steps * n, steps * PHYSICS_DT * n, run.wall_time, vehicles=n,
+                  control_rate_hz=config.loop.rate_hz)
+
+
 def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
     """Every timing as a list of rows (``name``, ``how``, rates)."""
     from ni_mav.config import default_config_path, load_config
@@ -167,6 +207,18 @@ def run_all(seconds: float, rotorpy: bool = True, progress=None) -> list[dict]:
                  "plant), numpy", **time_batched(batch_seconds, closed_loop=True)})
     if progress:
         progress("batched")
+    compiled = (("compiled plant", "plant", BATCH, f"{BATCH} builtin plants, numba RK4"),
+                ("compiled closed loop", "ni", BATCH, f"{BATCH} x (NI law 250 Hz + builtin plant), "
+                                                      "numba, noise"),
+                ("compiled closed loop, px4", "px4", BATCH, f"{BATCH} x (PX4 cascade 250 Hz + "
+                                                            "builtin plant), numba, noise"),
+                ("compiled closed loop, 1 vehicle", "ni", 1, "NI law 250 Hz + builtin plant, numba"))
+    for name, kind, n, how in compiled:
+        timing = time_compiled(min(seconds, 5.0) if n > 1 else max(seconds, 10.0), kind, n)
+        if timing is not None:
+            rows.append({"name": name, "how": how, **timing})
+    if progress:
+        progress("compiled" if rows[-1]["name"].startswith("compiled") else "compiled (no numba)")
     return rows
 
 
@@ -202,7 +254,7 @@ def main(seconds: float, json_path, profile: bool, rotorpy: bool, machine: dict)
     """``ni-mav bench sim``."""
     from ni_mav.bench.table import ProgressBar, write_json
 
-    bar = ProgressBar(5 + int(rotorpy), "bench sim")
+    bar = ProgressBar(6 + int(rotorpy), "bench sim")
     rows = run_all(seconds, rotorpy, progress=lambda note: bar.advance(1, note=note))
     bar.close()
     print(f"# ni-mav bench sim ({seconds:g} s simulated per row at a 1 kHz physics step; "

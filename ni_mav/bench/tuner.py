@@ -874,10 +874,13 @@ def _group_worker(args) -> GroupResult:
         raise RuntimeError(f"{group.name}: {type(exc).__name__}: {exc}") from None
 
 
-def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
-    """Tune every axis group (in parallel processes when ``workers > 1``).
+def tune(problem: TuneProblem, workers: int = 2, progress=None,
+         scheduler: str | None = None) -> TuneResult:
+    """Tune every axis group (in parallel processes when ``workers > 1``, or as tasks of the
+    Dask cluster at ``scheduler``, the executor of ``ni-mav campaign``).
 
-    ``progress(n)`` is called as harness runs complete (``n`` runs each call).
+    ``progress(n)`` is called as harness runs complete (``n`` runs each call; on Dask once per
+    group, when it finishes).
     """
     import multiprocessing
     import queue as queue_module
@@ -888,7 +891,9 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
     groups = axis_groups(plant.inertia)
     per_group = group_budget(problem, len(groups))
     workers = max(1, min(workers, len(groups), os.cpu_count() or 1))
-    if problem.objective == "robust":
+    if scheduler:
+        results = _tune_on_dask(problem, groups, per_group, progress, config, scheduler)
+    elif problem.objective == "robust":
         results = _tune_in_turn(problem, groups, per_group, workers, progress, config)
     elif workers == 1:
         linear = [linear_search(problem, g) for g in groups]
@@ -919,6 +924,27 @@ def tune(problem: TuneProblem, workers: int = 2, progress=None) -> TuneResult:
     return TuneResult(problem, plant, results, start, tuned, time.perf_counter() - started)
 
 
+def _tune_on_dask(problem, groups, per_group, progress, config, scheduler) -> list[GroupResult]:
+    """:func:`tune` with every group a task of a Dask cluster (``robust``: the linear searches
+    are, the refinement runs in turn here, as in :func:`_tune_in_turn`)."""
+    from dask.distributed import Client
+
+    with Client(scheduler, timeout="30s") as client:
+        pool = client.get_executor(pure=False)
+        linear = list(pool.map(_linear_worker, [(problem, g) for g in groups]))
+        others = others_at(linear, config)
+        if problem.objective == "robust":
+            return _refine_in_turn(problem, groups, per_group, progress, linear, others)
+        futures = [pool.submit(_group_worker, (problem, g, per_group, None, found, others))
+                   for g, found in zip(groups, linear)]
+        results = []
+        for future in futures:
+            results.append(future.result())
+            if progress:
+                progress(results[-1].harness_runs)
+        return results
+
+
 def _tune_in_turn(problem, groups, per_group, workers, progress, config) -> list[GroupResult]:
     """``robust``: the groups one after the other, yaw first, each refined with the groups
     before it at their tuned gains and the ones after at their linear result. At the box's
@@ -929,7 +955,12 @@ def _tune_in_turn(problem, groups, per_group, workers, progress, config) -> list
             linear = list(pool.map(_linear_worker, [(problem, g) for g in groups]))
     else:
         linear = [linear_search(problem, g) for g in groups]
-    others = others_at(linear, config)
+    return _refine_in_turn(problem, groups, per_group, progress, linear,
+                           others_at(linear, config))
+
+
+def _refine_in_turn(problem, groups, per_group, progress, linear, others) -> list[GroupResult]:
+    """The ``robust`` refinement, yaw first (:func:`_tune_in_turn`)."""
     done = {}
     for index in sorted(range(len(groups)), key=lambda i: -groups[i].axes[0]):
         result = tune_group(problem, groups[index], per_group,

@@ -40,6 +40,8 @@ examples:
   ni-mav sim configs/ni-f450.toml --scenario yaw-wrap --plant jsbsim
   ni-mav sim configs/ni-f450.toml --scenario disturbance-step --rig gimbal --json out.json
   ni-mav sim my.toml --scenario sine --duration 10 --npz sine.npz --plot sine.png
+  ni-mav sim --campaign configs/campaign-f450.toml --seed 1234 --controller px4
+                                                             one campaign run, by its seed
 
 exit status: 0 success, 1 the run diverged (or the gains fail the certificate),
 2 usage or config error (unknown scenario, bad file).
@@ -80,6 +82,13 @@ def add_parser(subparsers) -> None:
                         help="add a fault as ni-mav-sitl --fault spells it, e.g. gyro_dead@3 "
                         "(the gyro dies 3 s in), gyro_stuck@2+1, torque_step@2=0.2,0,0; "
                         "link faults and reboots need the MAVLink SITL and are ignored")
+    parser.add_argument("--campaign", metavar="FILE",
+                        help="replay one run of an `ni-mav campaign` file alone, by its --seed "
+                             "(the seed column of the results): same draws, same noise, same "
+                             "metrics; needs the [cluster] extra")
+    parser.add_argument("--controller", metavar="NAME",
+                        help="with --campaign: the controller to replay (default the file's "
+                             "first: ni, ni-raw, px4, px4-tuned)")
     parser.set_defaults(handler=run)
 
 
@@ -89,6 +98,10 @@ def run(args) -> int:
     if args.list:
         _print_scenarios(SCENARIOS)
         return 0
+    if args.campaign:
+        from ni_mav.campaign.replay_command import replay_command
+
+        return replay_command(args)
     if args.scenario not in SCENARIOS:
         print(f"ni-mav sim: unknown scenario {args.scenario!r}; known scenarios: "
               f"{', '.join(SCENARIOS)} (see `ni-mav sim --list`)", file=sys.stderr)

@@ -97,6 +97,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--plant", choices=("builtin", "jsbsim", "paper"), default="builtin",
                         help="plant the harness flies (default builtin)")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--scheduler", metavar="URL",
+                        help="run the axis groups as tasks of a running Dask cluster, e.g. "
+                             "tcp://10.0.0.2:8786 (the executor of `ni-mav campaign`; needs the "
+                             "[cluster] extra; the gain tuning only, not --pareto, --peer or "
+                             "--tradeoff); default: local processes (--workers)")
     parser.add_argument("--seed", type=int, default=0, help="noise and optimiser seed (default 0)")
     parser.add_argument("--output-mode", choices=("actuator", "rates"), default="actuator",
                         help="the loop to tune: the torque loop (default) or the NI law through "
@@ -147,6 +152,18 @@ def run(args) -> int:
     if args.workers < 1:
         print("ni-mav tune: --workers must be >= 1", file=sys.stderr)
         return 2
+    if args.scheduler and (args.pareto or args.peer or args.tradeoff):
+        print("ni-mav tune: --scheduler runs the gain tuning only (not --pareto, --peer or "
+              "--tradeoff)", file=sys.stderr)
+        return 2
+    if args.scheduler:
+        from ni_mav.campaign.executor import CampaignError, require_cluster_extra
+
+        try:
+            require_cluster_extra()
+        except CampaignError as exc:
+            print(f"ni-mav tune: --scheduler: {exc}", file=sys.stderr)
+            return 3
     from ni_mav.bench.tuner import load
 
     load(problem)                      # config errors surface here (exit 2 via the CLI)
@@ -177,7 +194,8 @@ def _run_tune(problem, args) -> int:
     runs = (tuner.group_budget(problem, len(groups)) + 1) * len(groups)
     bar = ProgressBar(runs, "tune (harness runs)")
     try:
-        result = tuner.tune(problem, workers=args.workers, progress=lambda n: bar.advance(n))
+        result = tuner.tune(problem, workers=args.workers, progress=lambda n: bar.advance(n),
+                            scheduler=args.scheduler)
     except ValueError as exc:          # infeasible constraints
         bar.close()
         print(f"ni-mav tune: {exc}", file=sys.stderr)

@@ -200,10 +200,20 @@ class MavlinkServer:
     def _run_due_steps(self) -> None:
         due = self._timing.steps_due(self.sim.steps)
         work_start = time.perf_counter()
-        for _ in range(due):
+        if due:
+            self._drain_links()
+        for step in range(due):
+            if step and step % self.sim.control_every == 0:
+                # A batch behind the clock: what arrived meanwhile reaches the autopilot before
+                # its next control step, as PX4's receive thread would have handed it on.
+                self._drain_links()
             self._physics_step()
         self._timing.add_work(time.perf_counter() - work_start)
         self.counters.load_permille = int(round(1000 * self._timing.load))
+
+    def _drain_links(self) -> None:
+        for channel in self.channels:
+            channel.link.drain()
 
     def _physics_step(self) -> None:
         self.sim.step()

@@ -12,12 +12,22 @@ A link moves bytes only; the MAVLink codec, streams and faults live in :mod:`sit
 
 Each link has a name (``link0``, ``link1``... in command-line order, or ``NAME=URL``) used by the
 per-link faults (:mod:`sitl.vehicle.faults`, :mod:`sitl.server.impairment`).
+
+Receiving drains: every time a link's descriptor is readable, and whenever the server calls
+:meth:`Link.drain` between physics steps, everything that has arrived is read and handed on, as
+PX4's receive thread does (``MavlinkReceiver::run`` in PX4-Autopilot
+``src/modules/mavlink/mavlink_receiver.cpp``: its own thread polls the socket and handles each
+datagram as it comes, whatever the controllers are doing). asyncio's datagram transport reads
+one datagram per event-loop pass instead; behind a busy physics batch the queue then grew by
+every set-point sent faster than the passes came, and the companion's commands reached the
+motors 60-230 ms late (the 60-minute soak's divergences).
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import socket
 import tty
 from dataclasses import dataclass
 from typing import Callable
@@ -28,6 +38,8 @@ PTY = "pty"
 
 #: Called with (link, data) for every datagram or chunk of bytes received.
 ReceiveCallback = Callable[["Link", bytes], None]
+#: Most datagrams one drain reads (a flood must not hold the physics back for ever).
+MAX_DRAIN = 1000
 
 
 @dataclass(frozen=True)
@@ -121,6 +133,10 @@ class Link:
         """The descriptor received bytes arrive on (None while closed)."""
         return None
 
+    def drain(self) -> int:
+        """Hand on everything received so far; returns how many datagrams or chunks it read."""
+        return 0
+
     def describe(self) -> str:
         """One line for the console: where this link sends / listens."""
         raise NotImplementedError
@@ -129,48 +145,64 @@ class Link:
         """Release the socket or pty."""
 
 
-class UdpLink(Link, asyncio.DatagramProtocol):
-    """``udpout`` or ``udpin`` over an asyncio datagram endpoint."""
+class UdpLink(Link):
+    """``udpout`` or ``udpin`` over a non-blocking UDP socket that is drained when readable."""
 
     def __init__(self, spec: LinkSpec, on_receive: ReceiveCallback) -> None:
         super().__init__(spec, on_receive)
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock: socket.socket | None = None
         outward = spec.kind == "udpout"
         self.peer: tuple[str, int] | None = (spec.host, spec.port) if outward else None
         self.last_sender: tuple[str, int] | None = None
         self.send_errors = 0
 
     async def open(self) -> None:
-        loop = asyncio.get_running_loop()
         local = (self.spec.host, self.spec.port) if self.spec.kind == "udpin" else ("0.0.0.0", 0)
-        self.transport, _ = await loop.create_datagram_endpoint(lambda: self, local_addr=local)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(local)
+        self.sock.setblocking(False)
+        asyncio.get_running_loop().add_reader(self.sock.fileno(), self.drain)
 
     def fileno(self) -> int | None:
-        sock = None if self.transport is None else self.transport.get_extra_info("socket")
-        return None if sock is None else sock.fileno()
+        return None if self.sock is None else self.sock.fileno()
 
     @property
     def local_address(self) -> tuple[str, int]:
         """The bound (host, port)."""
-        return self.transport.get_extra_info("sockname")[:2]
+        return self.sock.getsockname()[:2]
 
-    def datagram_received(self, data: bytes, addr) -> None:
-        self.last_sender = (addr[0], addr[1])
-        self.on_receive(self, data)
+    def drain(self) -> int:
+        count = 0
+        while self.sock is not None and count < MAX_DRAIN:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                # ICMP "port unreachable" for an earlier send while nobody listened on the
+                # udpout destination: not an error of this datagram.
+                self.send_errors += 1
+                continue
+            count += 1
+            self.last_sender = (addr[0], addr[1])
+            self.on_receive(self, data)
+        return count
 
     def accept_sender(self) -> None:
         """The last datagram held valid MAVLink: reply to its sender from now on."""
         if self.last_sender is not None:
             self.peer = self.last_sender
 
-    def error_received(self, exc: Exception) -> None:
-        # ICMP "port unreachable" while nobody listens on the udpout destination: not an error.
-        self.send_errors += 1
-
     def send(self, data: bytes) -> bool:
-        if self.transport is None or self.peer is None or self.transport.is_closing():
+        if self.sock is None or self.peer is None:
             return False
-        self.transport.sendto(data, self.peer)
+        try:
+            self.sock.sendto(data, self.peer)
+        except (BlockingIOError, InterruptedError):
+            return False                 # the socket buffer is full: lost, as on a busy link
+        except OSError:
+            self.send_errors += 1        # e.g. the ICMP error of an earlier datagram
+            return False
         return True
 
     def describe(self) -> str:
@@ -180,8 +212,13 @@ class UdpLink(Link, asyncio.DatagramProtocol):
         return f"{self.name}: listening on {host}:{port}"
 
     def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
+        if self.sock is not None:
+            try:
+                asyncio.get_running_loop().remove_reader(self.sock.fileno())
+            except RuntimeError:
+                pass
+            self.sock.close()
+            self.sock = None
 
 
 class PtyLink(Link):
@@ -227,12 +264,20 @@ class PtyLink(Link):
         return self.master
 
     def _readable(self) -> None:
-        try:
-            data = os.read(self.master, 65536)
-        except (BlockingIOError, OSError):
-            return
-        if data:
+        self.drain()
+
+    def drain(self) -> int:
+        count = 0
+        while self.master is not None and count < MAX_DRAIN:
+            try:
+                data = os.read(self.master, 65536)
+            except (BlockingIOError, OSError):
+                break
+            if not data:
+                break
+            count += 1
             self.on_receive(self, data)
+        return count
 
     def send(self, data: bytes) -> bool:
         # The slave end is kept open by us, so writes never fail with EIO; when the companion does

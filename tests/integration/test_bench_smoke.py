@@ -53,9 +53,14 @@ def test_bench_sim_reports_every_plant(tmp_path):
     data = json.loads(out.read_text())
     names = [row["name"] for row in data["rows"]]
     assert names == ["builtin", "jsbsim", "paper", "closed loop", "batched plant",
-                     "batched closed loop"]
-    batched = [row for row in data["rows"] if row["name"].startswith("batched")]
+                     "batched closed loop", "compiled plant", "compiled closed loop",
+                     "compiled closed loop, px4", "compiled closed loop, 1 vehicle"]
+    batched = [row for row in data["rows"] if row["name"].startswith(("batched", "compiled"))
+               and row["vehicles"] > 1]
+    assert len(batched) == 5
     assert all(row["vehicles"] == 1000 and row["steps"] == 1000 * 500 for row in batched)
+    single = data["rows"][-1]
+    assert single["vehicles"] == 1 and single["steps"] == 10_000
     for row in data["rows"]:
         assert row["steps"] >= 500 and row["steps_per_s"] > 0 and row["real_time_factor"] > 0
         assert f"| {row['name']} " in run.stdout

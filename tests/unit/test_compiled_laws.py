@@ -27,7 +27,7 @@ def test_two_thousand_random_samples_agree_to_1e_12(config, name):
     controller.reset()
     kind, cp = controller_rows(controller, 1)
     state = np.zeros(laws.NI_STATE if kind == 0 else laws.PX_STATE)
-    torque = np.empty(3)
+    torque, scratch = np.empty(3), np.empty(laws.PX_SCRATCH)
     rng = np.random.default_rng(1)
     for _ in range(2000):
         attitude, reference = rng.normal(0.0, 0.4, 3), rng.normal(0.0, 0.4, 3)
@@ -38,7 +38,7 @@ def test_two_thousand_random_samples_agree_to_1e_12(config, name):
             laws.ni_update(attitude, reference, cp[0], state, torque)
         else:
             expected = controller.update(attitude, reference, gyro=gyro)
-            laws.px4_update(attitude, reference, gyro, cp[0], state, torque)
+            laws.px4_update(attitude, reference, gyro, cp[0], state, torque, scratch)
         np.testing.assert_allclose(torque, expected, rtol=0, atol=1e-12)
 
 

@@ -27,3 +27,38 @@ def test_parse_link_spec(text, index, expected):
 def test_bad_link_specs_are_refused(text):
     with pytest.raises(ValueError):
         parse_link_spec(text, 0)
+
+
+def test_a_udp_link_hands_on_everything_queued_in_one_pass_of_the_loop():
+    """PX4's receive thread handles each datagram as it arrives; asyncio's datagram transport
+    reads one per event-loop pass, so behind a busy physics batch the companion's set-points
+    queued up (the soak's 60-230 ms actuator lag). The SITL's link drains its socket."""
+    import asyncio
+    import socket
+    import time
+
+    from sitl.server.transport import UdpLink
+
+    async def scenario():
+        received = []
+        link = UdpLink(LinkSpec("link0", "udpin", "127.0.0.1", 0), lambda _, data: received.append(data))
+        await link.open()
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for k in range(50):
+                sender.sendto(bytes([k]) * 20, link.local_address)
+            time.sleep(0.05)              # the loop is blocked: everything queues in the socket
+            await asyncio.sleep(0)        # one pass of the loop: the selector sees the socket
+            await asyncio.sleep(0)        # readable and its callback has run once
+            first_pass = len(received)
+            assert link.drain() == 0      # nothing left
+            link.send(b"reply")           # and replies go to the sender that spoke last
+            assert link.peer == sender.getsockname() or link.peer is None
+            return first_pass, received
+        finally:
+            sender.close()
+            link.close()
+
+    first_pass, received = asyncio.run(scenario())
+    assert first_pass == 50
+    assert received == [bytes([k]) * 20 for k in range(50)]

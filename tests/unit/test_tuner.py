@@ -194,3 +194,10 @@ def test_noise_budget_caps_kp_under_large_attitude_noise(tmp_path):
         assert tuner.predicted_noise(design, axis, result.plant) <= budget / tuner.NOISE_MARGIN * 1.001
         assert design.kp * sigma < budget                  # the open-loop floor of the noise
         assert measured[axis] <= budget
+
+
+def test_the_scheduler_is_refused_where_it_is_not_used(default_config_path, capsys):
+    """--scheduler runs the gain tuning's groups on Dask; the front and the peer tuning stay
+    local, and say so rather than ignoring it (tests/integration/test_campaign.py flies it)."""
+    code = main(["tune", str(default_config_path), "--scheduler", "tcp://127.0.0.1:1", "--pareto"])
+    assert code == 2 and "--scheduler runs the gain tuning only" in capsys.readouterr().err

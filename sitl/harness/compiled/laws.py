@@ -45,6 +45,8 @@ PX_PARAMS = 41
 #: saturated positive(3), saturated negative(3).
 PX_INTEGRAL, PX_LAST_RATE, PX_HAS_LAST, PX_Z, PX_SAT_POS, PX_SAT_NEG = 0, 3, 6, 7, 13, 16
 PX_STATE = 19
+#: Work space of :func:`px4_update` [floats].
+PX_SCRATCH = 40
 #: PX4 RateControl: the integrator gain falls to zero at this rate error [rad/s].
 I_FACTOR_RATE_ERROR = math.radians(400.0)
 
@@ -119,10 +121,11 @@ def multiply(a, b, out) -> None:
 
 @njit(cache=True)
 def conjugate_multiply(a, b, out) -> None:
-    """``out = conj(a) b``."""
-    c = np.empty(4)
-    c[0], c[1], c[2], c[3] = a[0], -a[1], -a[2], -a[3]
-    multiply(c, b, out)
+    """``out = conj(a) b`` (``out`` may not alias ``a`` or ``b``)."""
+    out[0] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+    out[1] = a[0] * b[1] - a[1] * b[0] - a[2] * b[3] + a[3] * b[2]
+    out[2] = a[0] * b[2] + a[1] * b[3] - a[2] * b[0] - a[3] * b[1]
+    out[3] = a[0] * b[3] - a[1] * b[2] + a[2] * b[1] - a[3] * b[0]
 
 
 @njit(cache=True)
@@ -169,12 +172,14 @@ def shortest_rotation(src, dst, out) -> None:
 
 # --------------------------------------------------------------------------------- PX4 cascade
 @njit(cache=True)
-def px4_attitude(q, qd, cp, rate_setpoint) -> None:
-    """PX4 ``AttitudeControl::update``: body-rate set-point [rad/s] from unit ``q`` to ``qd``."""
-    e_z, e_z_d = np.empty(3), np.empty(3)
+def px4_attitude(q, qd, cp, rate_setpoint, scratch) -> None:
+    """PX4 ``AttitudeControl::update``: body-rate set-point [rad/s] from unit ``q`` to ``qd``
+    (``scratch``: 26 floats of work space, so that nothing is allocated per sample)."""
+    e_z, e_z_d = scratch[0:3], scratch[3:6]
     body_z(q, e_z)
     body_z(qd, e_z_d)
-    red, tmp, q_dyaw, scaled, target = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    red, tmp, q_dyaw = scratch[6:10], scratch[10:14], scratch[14:18]
+    scaled, target = scratch[18:22], scratch[22:26]
     shortest_rotation(e_z, e_z_d, tmp)
     if abs(tmp[1]) > 1.0 - 1e-5 or abs(tmp[2]) > 1.0 - 1e-5:
         red[:] = qd
@@ -235,15 +240,16 @@ def px4_rates(rate_setpoint, gyro, cp, cs, output) -> None:
 
 
 @njit(cache=True)
-def px4_update(attitude, reference, gyro, cp, cs, torque) -> None:
-    """The whole cascade from Euler angles [rad] and gyro [rad/s] to body ``torque`` [N m]."""
-    q, qd = np.empty(4), np.empty(4)
+def px4_update(attitude, reference, gyro, cp, cs, torque, scratch) -> None:
+    """The whole cascade from Euler angles [rad] and gyro [rad/s] to body ``torque`` [N m]
+    (``scratch``: :data:`PX_SCRATCH` floats of work space)."""
+    q, qd = scratch[0:4], scratch[4:8]
     euler_to_quaternion(attitude[0], attitude[1], attitude[2], q)
     euler_to_quaternion(reference[0], reference[1], reference[2], qd)
     normalise(q)
     normalise(qd)
-    rate_setpoint, output = np.empty(3), np.empty(3)
-    px4_attitude(q, qd, cp, rate_setpoint)
+    rate_setpoint, output = scratch[8:11], scratch[11:14]
+    px4_attitude(q, qd, cp, rate_setpoint, scratch[14:40])
     px4_rates(rate_setpoint, gyro, cp, cs, output)
     for i in range(3):
         torque[i] = (cp[PX_C + 3 * i] * output[0] + cp[PX_C + 3 * i + 1] * output[1]

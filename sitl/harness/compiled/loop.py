@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sitl.harness.compiled.laws import ni_update, px4_update
+from sitl.harness.compiled.laws import PX_SCRATCH, ni_update, px4_update
 from sitl.harness.compiled.plant import STATE_SIZE, hover_speed, rk4_step, speed_setpoint
 
 #: Columns of the per-vehicle scenario row ``sc``.
@@ -61,17 +61,17 @@ DIVERGENCE_RATE = 30.0
 
 
 @njit(cache=True)
-def mix(table, controls, motors) -> None:
+def mix(table, controls, motors, scratch) -> None:
     """:meth:`ni_mav.mixer.Mixer.motor_commands`: (roll, pitch, yaw, thrust) -> motors in [0, 1].
-    ``table`` is the nominal row from :data:`N_MIX` (4x4 row-major)."""
-    rp = np.empty(4)
+    ``table`` is the nominal row from :data:`N_MIX` (4x4 row-major); ``scratch``: 8 floats."""
+    rp = scratch[0:4]
     for i in range(4):
         rp[i] = table[N_MIX + 4 * i] * controls[0] + table[N_MIX + 4 * i + 1] * controls[1]
     spread = rp.max() - rp.min()
     if spread > 1.0:
         for i in range(4):
             rp[i] /= spread
-    base = np.empty(4)
+    base = scratch[4:8]
     for i in range(4):
         base[i] = table[N_MIX + 4 * i + 3] * controls[3] + rp[i]
     high = base.max()
@@ -167,6 +167,7 @@ def fly_one(kind, vp, ac, cp, cs, nominal, sc, seed, initial_euler, rate_hz, n_s
     controls, applied, motors, c, tau_d = np.empty(4), np.zeros(4), np.empty(4), np.empty(4), \
         np.empty(3)
     truth = np.empty(3)
+    scratch = np.empty(PX_SCRATCH)
     quaternion_euler(y[6:10], truth)
     applied[3] = collective(nominal, initial_euler)
     diverged_at[0] = np.nan
@@ -185,14 +186,14 @@ def fly_one(kind, vp, ac, cp, cs, nominal, sc, seed, initial_euler, rate_hz, n_s
             ni_update(estimate, reference, cp, cs, torque)
         else:
             has_reading = read_gyro(y, sc, t, gyro, stuck, has_reading)
-            px4_update(estimate, reference, gyro, cp, cs, torque)
+            px4_update(estimate, reference, gyro, cp, cs, torque, scratch)
         # --- encode (C^-1, clip, collective), one sample of compute delay, mix
         for i in range(3):
             value = (nominal[N_CINV + 3 * i] * torque[0] + nominal[N_CINV + 3 * i + 1] * torque[1]
                      + nominal[N_CINV + 3 * i + 2] * torque[2])
             controls[i] = min(max(value, -1.0), 1.0)
         controls[3] = collective(nominal, estimate)
-        mix(nominal, applied, motors)
+        mix(nominal, applied, motors, scratch)
         saturated_out[k] = saturated(nominal, applied, motors, torque)
         quaternion_euler(y[6:10], truth)
         for i in range(3):

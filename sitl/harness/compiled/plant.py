@@ -80,7 +80,7 @@ def speed_setpoint(motor: float, ac: np.ndarray) -> float:
     return min(ac[W_MAX], max(ac[W_MIN], ac[W_MAX] * math.sqrt(u)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def derivative(y, c, tau_d, vp, ac):
     """``dy/dt`` (a 17-tuple) of the state tuple ``y`` under rotor-speed set-points ``c`` (4,)
     [rad/s] and body torque ``tau_d`` (3,) [N m]. Tuples, not arrays: they stay in registers."""
@@ -123,7 +123,7 @@ def derivative(y, c, tau_d, vp, ac):
             wd1, wd2, wd3, wd4)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _shifted(y, h, k):
     """``y + h k`` on 17-tuples."""
     return (y[0] + h * k[0], y[1] + h * k[1], y[2] + h * k[2], y[3] + h * k[3], y[4] + h * k[4], y[5] + h * k[5], y[6] + h * k[6], y[7] + h * k[7], y[8] + h * k[8], y[9] + h * k[9], y[10] + h * k[10], y[11] + h * k[11], y[12] + h * k[12], y[13] + h * k[13], y[14] + h * k[14], y[15] + h * k[15], y[16] + h * k[16])

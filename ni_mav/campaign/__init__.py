@@ -1,0 +1,1 @@
+"""Monte Carlo robustness campaigns: distributions, batched runs on Dask, Parquet, summaries."""
