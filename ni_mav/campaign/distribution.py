@@ -6,7 +6,8 @@ for every range)::
     [campaign]
     config = "ni-f450.toml"          # the service config the controllers come from (next to
                                      # this file, or a packaged config name)
-    controllers = ["ni", "px4", "px4-tuned"]
+    integral_config = "ni-f450-integral.toml"   # the config of "ni-integral" (ki > 0)
+    controllers = ["ni", "ni-integral", "px4", "px4-tuned"]
     duration_s = 6.0
     seed = 1                         # run i's seed derives from (seed, i)
 
@@ -68,7 +69,10 @@ QUANTITIES = {
     "gust_nm": ("N m", 0.0, 1, "peak of the torque gust"),
 }
 DISTRIBUTIONS = ("uniform", "normal", "loguniform", "fixed")
-CONTROLLERS = ("ni", "ni-raw", "px4", "px4-tuned")
+#: Campaign controller names: the NI law as the service flies it (``ni``), without its reference
+#: prefilter (``ni-raw``), with the integral of ``integral_config`` (``ni-integral``); PX4's
+#: cascade with default (``px4``) and tuned (``px4-tuned``) gains.
+CONTROLLERS = ("ni", "ni-raw", "ni-integral", "px4", "px4-tuned")
 GYRO_FAULTS = ("none", "dead", "stuck")
 
 
@@ -134,6 +138,7 @@ class CampaignSpec:
     source: Path
     text: str
     config_path: Path
+    integral_config_path: Path
     controllers: tuple[str, ...]
     duration_s: float
     seed: int
@@ -164,8 +169,9 @@ def parse_campaign(text: str, path: str | Path) -> CampaignSpec:
         raise ConfigError(path, "<syntax>", str(exc), "valid TOML") from None
     root = Table(path, "", data)
     campaign = root.table("campaign")
-    spec_config = _config_path(campaign, path)
-    controllers = campaign.raw("controllers", list(("ni", "px4", "px4-tuned")))
+    spec_config = _config_path(campaign, path, "config", "ni-f450.toml")
+    integral_config = _config_path(campaign, path, "integral_config", "ni-f450-integral.toml")
+    controllers = campaign.raw("controllers", ["ni", "ni-integral", "px4", "px4-tuned"])
     if not (isinstance(controllers, list) and controllers
             and all(c in CONTROLLERS for c in controllers) and len(set(controllers)) == len(controllers)):
         raise campaign.error("controllers", controllers,
@@ -187,23 +193,24 @@ def parse_campaign(text: str, path: str | Path) -> CampaignSpec:
     tables.finish()
     root.finish()
     return CampaignSpec(source=path, text=text, config_path=spec_config,
+                        integral_config_path=integral_config,
                         controllers=tuple(controllers), duration_s=duration, seed=seed,
                         scenario=scenario, settling_band=band,
                         final_error=math.radians(final_error), uncertain=uncertain)
 
 
-def _config_path(campaign: Table, path: Path) -> Path:
+def _config_path(campaign: Table, path: Path, key: str, default: str) -> Path:
     from importlib import resources
 
-    name = campaign.string("config", "ni-f450.toml")
+    name = campaign.string(key, default)
     beside = (path.parent / name).resolve()
     if beside.is_file():
         return beside
     packaged = Path(str(resources.files("ni_mav.configs").joinpath(name)))
     if packaged.is_file():
         return packaged
-    raise campaign.error("config", name, "a service config file next to the campaign file, or "
-                                         "the name of a packaged one (ni-f450.toml)")
+    raise campaign.error(key, name, "a service config file next to the campaign file, or the "
+                                    f"name of a packaged one ({default})")
 
 
 def _scenario(table: Table, duration: float) -> Scenario:

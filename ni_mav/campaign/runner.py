@@ -28,8 +28,11 @@ def _setup(spec_text: str, spec_source: str, controller_name: str):
     from ni_mav.config import load_config
 
     spec = parse_campaign(spec_text, spec_source)
-    config = load_config(spec.config_path, certify=False)
-    controller = build_controller(controller_name, config, config.loop.rate_hz, PHYSICS_RATE_HZ)
+    integral = controller_name == "ni-integral"
+    config = load_config(spec.integral_config_path if integral else spec.config_path,
+                         certify=False)
+    controller = build_controller("ni" if integral else controller_name, config,
+                                  config.loop.rate_hz, PHYSICS_RATE_HZ)
     return spec, config, controller
 
 

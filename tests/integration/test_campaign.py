@@ -36,7 +36,8 @@ METRICS = ("settling_time_s", "overshoot_pct", "steady_error_deg", "peak_error_d
 @pytest.fixture(scope="module")
 def campaign_file(tmp_path_factory, repo_root):
     text = (repo_root / "configs" / "campaign-f450.toml").read_text()
-    text = text.replace('controllers = ["ni", "px4", "px4-tuned"]', 'controllers = ["ni", "px4"]')
+    text = text.replace('controllers = ["ni", "ni-integral", "px4", "px4-tuned"]',
+                        'controllers = ["ni", "px4"]')
     text = text.replace("duration_s = 6.0", "duration_s = 2.5")
     text = text.replace("disturbance_at_s = 3.0", "disturbance_at_s = 1.5")
     text = text.replace("gust_at_s = 4.5", "gust_at_s = 2.0")

@@ -18,7 +18,8 @@ def shipped(repo_root):
 
 
 def test_the_shipped_campaign_gives_a_reason_for_every_range(shipped):
-    assert shipped.controllers == ("ni", "px4", "px4-tuned")
+    assert shipped.controllers == ("ni", "ni-integral", "px4", "px4-tuned")
+    assert shipped.integral_config_path.name == "ni-f450-integral.toml"
     assert set(shipped.uncertain) == set(QUANTITIES)
     for name, uncertain in shipped.uncertain.items():
         assert len(uncertain.reason) > 20, name

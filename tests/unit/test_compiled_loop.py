@@ -121,3 +121,18 @@ def test_a_gust_is_a_one_cosine_torque_pulse(config):
 def test_unsupported_controllers_are_refused(config):
     with pytest.raises(ValueError, match="compiled loop flies"):
         fly_batch(_controller(config, "lead-pd"), config.airframe, 1, 1.0)
+
+
+@pytest.mark.parametrize("integral", [False, True])
+def test_a_torque_step_equals_the_harness_with_and_without_the_integral(repo_root, integral):
+    """The scenario the integral exists for: 0.2 N m on roll from 0.5 s. The paper's law keeps
+    a standing error, the integral removes it; the kernel flies both as the harness does."""
+    name = "ni-f450-integral.toml" if integral else "ni-f450.toml"
+    config = load_configs(repo_root / "configs" / name, repo_root / "configs" / "sitl-f450.toml")[0]
+    scenario = get_scenario("disturbance-step")
+    trace = _scalar(config, "ni", scenario)
+    run = fly_batch(_controller(config, "ni"), config.airframe, 1, scenario.duration,
+                    scenarios=scenario_rows(1, dist_on=0.5, dist=(0.2, 0.0, 0.0)))
+    np.testing.assert_allclose(run.attitude[0], trace.attitude_true, rtol=0, atol=1e-9)
+    final_roll = abs(math.degrees(run.attitude[0, -1, 0]))
+    assert (final_roll < 1.0) if integral else (final_roll > 5.0)

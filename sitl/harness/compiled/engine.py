@@ -19,13 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ni_mav.control.angles import PITCH_SINGULARITY_GUARD
 from sitl.harness.compiled import laws, loop
 from sitl.harness.compiled.plant import airframe_constants, vehicle_params
 from sitl.harness.harness import MAX_TILT_COMPENSATION, START_ALTITUDE
 
 #: Controllers the compiled loop flies, by the class of the controller object.
-SUPPORTED = "the NI law (NIAttitudeController, zoh, diagonal Gamma, no integral, optionally " \
-            "prefiltered) and Px4Cascade"
+SUPPORTED = "the NI law (NIAttitudeController, zoh, diagonal Gamma, with or without its " \
+            "integral, optionally prefiltered) and Px4Cascade"
 
 
 @dataclass
@@ -106,7 +107,7 @@ def controller_rows(controller, n: int) -> tuple[int, np.ndarray]:
     law = controller
     if isinstance(controller, PrefilteredController):
         prefilter, law = controller.prefilter, controller.controller
-    if not isinstance(law, NIAttitudeController) or not law.scalar_path or law.integral is not None:
+    if not isinstance(law, NIAttitudeController) or not law.scalar_path:
         raise ValueError(f"the compiled loop flies {SUPPORTED}; not {type(controller).__name__}")
     row = np.zeros(laws.NI_PARAMS)
     row[laws.NI_KP:laws.NI_KP + 3] = law._kp
@@ -117,8 +118,11 @@ def controller_rows(controller, n: int) -> tuple[int, np.ndarray]:
     if prefilter is not None:
         row[laws.NI_POLE:laws.NI_POLE + 3] = prefilter.pole
         row[laws.NI_PREFILTER] = 1.0
-    from ni_mav.control.angles import PITCH_SINGULARITY_GUARD
     row[laws.NI_GUARD] = PITCH_SINGULARITY_GUARD
+    row[laws.NI_PERIOD] = law.period
+    if law.integral is not None:
+        row[laws.NI_KI:laws.NI_KI + 3] = law.integral.ki
+        row[laws.NI_Z_LIMIT:laws.NI_Z_LIMIT + 3] = law.integral._z_limit
     return loop.NI, np.tile(row, (n, 1))
 
 

@@ -1,13 +1,15 @@
 """The NI law and PX4's cascade as compiled (numba) kernels, one vehicle per call.
 
 * :func:`ni_update` -- :class:`ni_mav.control.ni.NIAttitudeController` on its scalar path
-  (diagonal Gamma, zero-order hold, no integral) behind the service's zero-cancelling reference
-  prefilter (:class:`ni_mav.control.prefilter.ReferencePrefilter`), paper eq. ``control_law``::
+  (diagonal Gamma, zero-order hold) behind the service's zero-cancelling reference prefilter
+  (:class:`ni_mav.control.prefilter.ReferencePrefilter`), paper eq. ``control_law``, with the
+  optional integral of :class:`ni_mav.control.integral.AttitudeIntegral` (beyond the paper)::
 
       r_s    <- r_s + (1 - p)(r - r_s)          (yaw on the circle; p = exp(-z T), 0 = unshaped)
       e       = eta - r_s                       (yaw wrapped)
-      tau_B   = clip(W(eta)^-T (-Kp e + v), +-limit)
+      tau_B   = clip(W(eta)^-T (-Kp e + v - Ki z), +-limit)
       v      <- a v + b e,  a = exp(-Gamma phi T),  b = (1 - a) / phi
+      z      <- clip(z + T e, +-limit_i / Ki)   (held on an axis clipped the way e would push)
 
 * :func:`px4_update` -- :class:`ni_mav.control.px4_cascade.Px4Cascade`: PX4's
   ``AttitudeControl`` (tilt-priority quaternion P, yaw weight, rate limits) and ``RateControl``
@@ -28,12 +30,14 @@ import math
 from numba import njit
 
 TWO_PI = 2.0 * math.pi
-#: ``cp`` of the NI law: kp(3), a(3), b(3), limit(3), prefilter pole(3), prefilter on, guard.
+#: ``cp`` of the NI law: kp(3), a(3), b(3), limit(3), prefilter pole(3), prefilter on, guard,
+#: ki(3), integral bound on z(3), period.
 NI_KP, NI_A, NI_B, NI_LIMIT, NI_POLE, NI_PREFILTER, NI_GUARD = 0, 3, 6, 9, 12, 15, 16
-NI_PARAMS = 17
-#: ``cs`` of the NI law: v(3), prefilter state(3), prefilter started.
-NI_V, NI_REF, NI_STARTED = 0, 3, 6
-NI_STATE = 7
+NI_KI, NI_Z_LIMIT, NI_PERIOD = 17, 20, 23
+NI_PARAMS = 24
+#: ``cs`` of the NI law: v(3), prefilter state(3), prefilter started, integral z(3).
+NI_V, NI_REF, NI_STARTED, NI_Z = 0, 3, 6, 7
+NI_STATE = 10
 #: ``cp`` of the cascade: attitude gain(3, yaw already divided by the weight), yaw weight,
 #: rate limit(3), P(3), I(3), D(3), FF(3), integrator limit(3), output limit(3), period,
 #: biquad b0 b1 b2 a1 a2, biquad on, C (3x3 row-major).
@@ -82,6 +86,11 @@ def ni_update(attitude, reference, cp, cs, torque) -> None:
     t0 = v0 - cp[NI_KP] * e0
     t1 = v1 - cp[NI_KP + 1] * e1
     t2 = v2 - cp[NI_KP + 2] * e2
+    integral = cp[NI_KI] > 0.0 or cp[NI_KI + 1] > 0.0 or cp[NI_KI + 2] > 0.0
+    if integral:
+        t0 += -cp[NI_KI] * cs[NI_Z]
+        t1 += -cp[NI_KI + 1] * cs[NI_Z + 1]
+        t2 += -cp[NI_KI + 2] * cs[NI_Z + 2]
     guard = cp[NI_GUARD]
     pitch_w = min(max(pitch, -guard), guard)
     sr, cr = math.sin(roll), math.cos(roll)
@@ -89,8 +98,18 @@ def ni_update(attitude, reference, cp, cs, torque) -> None:
     torque[0], torque[1], torque[2] = t0, cr * t1 + sr * u, -sr * t1 + cr * u
     for i in range(3):
         limit = cp[NI_LIMIT + i]
-        if torque[i] > limit or torque[i] < -limit:
+        saturated = torque[i] > limit or torque[i] < -limit
+        if saturated:
             torque[i] = limit if torque[i] > 0.0 else -limit
+        if integral:
+            e = e0 if i == 0 else (e1 if i == 1 else e2)
+            if cp[NI_KI + i] == 0.0:
+                cs[NI_Z + i] = 0.0
+            else:
+                z = cs[NI_Z + i] if (saturated and e * torque[i] < 0.0) \
+                    else cs[NI_Z + i] + cp[NI_PERIOD] * e
+                bound = cp[NI_Z_LIMIT + i]
+                cs[NI_Z + i] = min(max(z, -bound), bound)
     cs[NI_V] = cp[NI_A] * v0 + cp[NI_B] * e0
     cs[NI_V + 1] = cp[NI_A + 1] * v1 + cp[NI_B + 1] * e1
     cs[NI_V + 2] = cp[NI_A + 2] * v2 + cp[NI_B + 2] * e2

@@ -31,7 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-from sitl.harness.compiled.laws import PX_SCRATCH, ni_update, px4_update
+from sitl.harness.compiled.laws import (NI_STATE, PX_SCRATCH, PX_STATE, ni_update,
+                                        px4_update)
 from sitl.harness.compiled.plant import STATE_SIZE, hover_speed, rk4_step, speed_setpoint
 
 #: Columns of the per-vehicle scenario row ``sc``.
@@ -132,7 +133,7 @@ def fly(kind, vp, ac, cp, nominal, sc, seeds, initial_euler, rate_hz, n_sub, sam
     the vehicle diverged [s] (``diverged_at`` (N,), NaN: never).
     """
     dt = 1.0 / (rate_hz * n_sub)
-    state_size = 7 if kind == NI else 19
+    state_size = NI_STATE if kind == NI else PX_STATE
     for j in range(vp.shape[0]):
         fly_one(kind, vp[j], ac, cp[j], np.zeros(state_size), nominal, sc[j], seeds[j],
                 initial_euler, rate_hz, n_sub, samples, dt, attitude_out[j], saturated_out[j],
