@@ -101,6 +101,8 @@ def open_client(scheduler: str | None, workers: int | None):
     returned, to close)."""
     from dask.distributed import Client, LocalCluster
 
+    if not logging.getLogger().isEnabledFor(logging.INFO):     # quiet unless ni-mav -v
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler:
         return Client(scheduler, timeout="30s"), None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,

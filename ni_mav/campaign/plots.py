@@ -19,7 +19,8 @@ from matplotlib.figure import Figure
 from ni_mav.campaign.distribution import parameter_columns
 
 SCATTER_POINTS = 4000
-COLOURS = {"ni": "tab:blue", "ni-raw": "tab:cyan", "px4": "tab:orange", "px4-tuned": "tab:green"}
+COLOURS = {"ni": "tab:blue", "ni-raw": "tab:cyan", "ni-integral": "tab:purple", "px4": "tab:orange",
+           "px4-tuned": "tab:green"}
 
 
 def _controllers(columns) -> list[str]:
