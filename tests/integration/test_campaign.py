@@ -55,6 +55,7 @@ def _campaign(*args, timeout=600):
 
 @pytest.fixture(scope="module")
 def local_results(campaign_file, tmp_path_factory):
+    _compile_once(campaign_file)
     out = tmp_path_factory.mktemp("local")
     run = _campaign(campaign_file, "--runs", RUNS, "--batch", 50, "--workers", 2, "--out", out)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -195,6 +196,14 @@ def _task_prefixes(address: str) -> set[str]:
 
     with Client(address, timeout="30s") as client:
         return set(client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes)))
+
+
+def _compile_once(campaign_file) -> None:
+    """Compile the kernels here, once, into numba's cache next to the installed sources, before
+    any worker starts: on a fresh install every worker process would otherwise compile them at
+    the same time (measured in CI: 170 s for the first campaign, with 2 workers on 2 cores)."""
+    spec = load_campaign(campaign_file)
+    _fly_one(spec, "ni", 1, False)
 
 
 def _fly_one(spec, controller_name, seed, keep_fault):
