@@ -131,6 +131,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "every physics step, on time to a few microseconds, so ATTITUDE leaves "
                         "on a clean grid as from a real autopilot's scheduler (costs up to 10 %% "
                         "of a core more at 1 kHz)")
+    parser.add_argument("--realtime", nargs="?", const=60, default=None, type=int,
+                        metavar="PRIORITY",
+                        help="run under SCHED_FIFO at PRIORITY (default 60 when given; needs root "
+                        "or CAP_SYS_NICE, else it says so and runs on). A real autopilot has a "
+                        "processor of its own: on a machine shared with a companion under test, "
+                        "give the SITL a priority above the companion's (ni-mav run asks for 50) "
+                        "so that the companion's load cannot stall the vehicle")
     return parser
 
 
@@ -231,6 +238,12 @@ async def serve(args, config, specs, signing_key) -> int:
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, stop.set)
+    if args.realtime is not None:
+        from ni_mav.service.realtime import apply_realtime
+
+        granted = apply_realtime("auto", args.realtime)
+        for line in granted.said:
+            _say(f"ni-mav-sitl: {line}")
     _say(f"ni-mav-sitl: {simulation.plant.name} plant ({config.plant.rig} rig), "
          f"{config.airframe.name}, physics {simulation.physics_rate_hz:g} Hz, "
          f"{_autopilot_name(simulation)} autopilot, start {config.autopilot.start}, "

@@ -1,6 +1,8 @@
 """``ni-mav bench soak``: the service flying for minutes against the SITL, watched for leaks and drift.
 
-``ni-mav-sitl`` and ``ni-mav run`` run as separate processes over loopback UDP. The service flies a
+``ni-mav-sitl --realtime`` and ``ni-mav run`` run as separate processes over loopback UDP, the
+SITL under SCHED_FIFO above the service (an autopilot has a processor of its own; on a shared
+2-core machine the service's real-time loop otherwise stalled it). The service flies a
 repeating step script (roll and pitch +-10 deg, a step every 2 s, written into a copy of the
 config) with its velocity-free altitude hold (``[thrust] mode = "altitude"``: in ``"hover"`` the
 open-loop collective lets the height wander by a few cm/s, and from 10 m a long flight reaches
@@ -134,7 +136,10 @@ def run_soak(config_path: Path, minutes: float, window_s: float, workdir: Path,
     log_dir = workdir / "logs"
     listener = StatusListener(workdir / "notify.sock")
     samples, started, before_stop = [], None, []
-    with running_sitl(truth_log=False) as vehicle:
+    # The SITL stands in for an autopilot on its own processor: above the service's SCHED_FIFO
+    # priority, so that the companion under test cannot stall the vehicle (ni-mav-sitl
+    # --realtime; where it is not permitted the SITL says so and runs as before).
+    with running_sitl(truth_log=False, extra_args=["--realtime"]) as vehicle:
         command = [sys.executable, "-m", "ni_mav", "run", str(config), "--connect",
                    vehicle.companion_url, "--log-dir", str(log_dir),
                    "--duration", f"{minutes * 60 + 120:g}"]
