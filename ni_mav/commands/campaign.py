@@ -71,7 +71,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--scheduler", metavar="URL",
                         help="a running Dask scheduler, e.g. tcp://10.0.0.2:8786")
     parser.add_argument("--controllers", metavar="A,B",
-                        help="override the file's controllers (ni, ni-raw, px4, px4-tuned)")
+                        help="override the file's controllers (ni, ni-raw, ni-integral, px4, px4-tuned)")
     parser.add_argument("--plots", action="store_true", help="also write PNG plots into DIR")
     parser.add_argument("--failure-map", metavar="X,Y",
                         help="with --plots: the two parameters of the failure map "

@@ -88,7 +88,7 @@ def add_parser(subparsers) -> None:
                              "metrics; needs the [cluster] extra")
     parser.add_argument("--controller", metavar="NAME",
                         help="with --campaign: the controller to replay (default the file's "
-                             "first: ni, ni-raw, px4, px4-tuned)")
+                             "first: ni, ni-raw, ni-integral, px4, px4-tuned)")
     parser.set_defaults(handler=run)
 
 
