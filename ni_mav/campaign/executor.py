@@ -38,6 +38,19 @@ def require_cluster_extra() -> None:
             raise CampaignError(f"{MISSING} ({exc})") from None
 
 
+def cluster_extra_missing(command: str) -> bool:
+    """Print ``command``'s message naming the install command and return True when an extra
+    package is missing (the callers exit 3)."""
+    import sys
+
+    try:
+        require_cluster_extra()
+    except CampaignError as exc:
+        print(f"{command}: {exc}", file=sys.stderr)
+        return True
+    return False
+
+
 @dataclass(frozen=True)
 class Batch:
     """Runs ``start <= run < stop`` of one controller."""

@@ -12,12 +12,9 @@ from pathlib import Path
 
 def replay_command(args) -> int:
     from ni_mav.campaign.distribution import load_campaign
-    from ni_mav.campaign.executor import CampaignError, require_cluster_extra
+    from ni_mav.campaign.executor import cluster_extra_missing
 
-    try:
-        require_cluster_extra()
-    except CampaignError as exc:
-        print(f"ni-mav sim: {exc}", file=sys.stderr)
+    if cluster_extra_missing("ni-mav sim"):
         return 3
     if args.seed is None:
         print("ni-mav sim: --campaign needs --seed (the run's seed column)", file=sys.stderr)

@@ -81,12 +81,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ni_mav.campaign.executor import CampaignError, require_cluster_extra
+    from ni_mav.campaign.executor import cluster_extra_missing
 
-    try:
-        require_cluster_extra()
-    except CampaignError as exc:
-        print(f"ni-mav campaign: {exc}", file=sys.stderr)
+    if cluster_extra_missing("ni-mav campaign"):
         return 3
     if args.summary:
         return _summarise(Path(args.summary), args.plots, args.failure_map, None)

@@ -157,12 +157,9 @@ def run(args) -> int:
               "--tradeoff)", file=sys.stderr)
         return 2
     if args.scheduler:
-        from ni_mav.campaign.executor import CampaignError, require_cluster_extra
+        from ni_mav.campaign.executor import cluster_extra_missing
 
-        try:
-            require_cluster_extra()
-        except CampaignError as exc:
-            print(f"ni-mav tune: --scheduler: {exc}", file=sys.stderr)
+        if cluster_extra_missing("ni-mav tune: --scheduler"):
             return 3
     from ni_mav.bench.tuner import load
 

@@ -31,8 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-from sitl.harness.compiled.laws import (NI_STATE, PX_SCRATCH, PX_STATE, ni_update,
-                                        px4_update)
+from sitl.harness.compiled.laws import (NI_STATE, PX_SCRATCH, PX_STATE, euler_to_quaternion,
+                                        ni_update, px4_update)
 from sitl.harness.compiled.plant import STATE_SIZE, hover_speed, rk4_step, speed_setpoint
 
 #: Columns of the per-vehicle scenario row ``sc``.
@@ -146,7 +146,7 @@ def fly_one(kind, vp, ac, cp, cs, nominal, sc, seed, initial_euler, rate_hz, n_s
     y = np.zeros(STATE_SIZE)
     y[2] = -nominal[N_ALTITUDE]
     q = np.empty(4)
-    from_euler(initial_euler, q)
+    euler_to_quaternion(initial_euler[0], initial_euler[1], initial_euler[2], q)
     y[6:10] = q
     w0 = hover_speed(vp, ac)
     y[13:17] = w0
@@ -169,7 +169,6 @@ def fly_one(kind, vp, ac, cp, cs, nominal, sc, seed, initial_euler, rate_hz, n_s
         np.empty(3)
     truth = np.empty(3)
     scratch = np.empty(PX_SCRATCH)
-    quaternion_euler(y[6:10], truth)
     applied[3] = collective(nominal, initial_euler)
     diverged_at[0] = np.nan
     for k in range(samples):
@@ -215,17 +214,6 @@ def fly_one(kind, vp, ac, cp, cs, nominal, sc, seed, initial_euler, rate_hz, n_s
                 for i in range(3):
                     attitude_out[kk, i] = np.nan
             return
-
-
-@njit(cache=True)
-def from_euler(euler, q) -> None:
-    cr, sr = math.cos(0.5 * euler[0]), math.sin(0.5 * euler[0])
-    cp, sp = math.cos(0.5 * euler[1]), math.sin(0.5 * euler[1])
-    cy, sy = math.cos(0.5 * euler[2]), math.sin(0.5 * euler[2])
-    q[0] = cr * cp * cy + sr * sp * sy
-    q[1] = sr * cp * cy - cr * sp * sy
-    q[2] = cr * sp * cy + sr * cp * sy
-    q[3] = cr * cp * sy - sr * sp * cy
 
 
 @njit(cache=True)
